@@ -61,6 +61,11 @@ enum Command {
     /// The whole task on a simulated copy of the paper's lab set-up: trace.csv, summary.json
     /// and the paper's figures; exit 0 when the pre-cut state is reached, 1 when not.
     Sim(cli::sim::Args),
+    /// Record a golden per-cycle trace of a simulated run: every core input and output.
+    Record(cli::record::Args),
+    /// Replay a golden trace through the core; exit 0 when every output matches bit for bit,
+    /// 1 at the first mismatch, 2 on a malformed file.
+    Verify(cli::verify::Args),
 }
 
 /// Runs a subcommand that prints its own output; exit code 2 on bad input, 1 on other errors.
@@ -145,5 +150,7 @@ fn main() -> ExitCode {
             }
         },
         Command::Sim(a) => cli::sim::main(&a),
+        Command::Record(a) => finish(cli::record::run(&a).map_err(|e| std::format!("{e:#}"))),
+        Command::Verify(a) => cli::verify::main(&a),
     }
 }

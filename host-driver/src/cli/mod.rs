@@ -10,10 +10,12 @@ pub mod emulate_ur;
 pub mod kinematics;
 pub mod laws;
 pub mod perceive;
+pub mod record;
 pub mod replay;
 pub mod run;
 pub mod sim;
 pub mod ur_check;
+pub mod verify;
 
 /// An error in the user's input: the binary exits with code 2.
 #[derive(Debug, thiserror::Error)]

@@ -4,7 +4,7 @@
 use anyhow::{anyhow, Result};
 use precut_core::cloud::Frame;
 use precut_core::config::Config;
-use precut_core::controller::{Controller, Measurements};
+use precut_core::controller::{Command, Controller, Measurements};
 use precut_core::coordinate::Phase;
 use precut_core::perception::{self, PerceptionScratch};
 use precut_core::safety::Fault;
@@ -30,24 +30,15 @@ impl CoreBrain {
             bimanual_seen: false,
         })
     }
-}
 
-impl Brain for CoreBrain {
-    fn ingest(&mut self, frame: &Frame, t: f64) {
-        let _ = self.ctl.ingest_frame(frame, t);
+    /// The controller itself, for a wrapper that calls it directly (the golden-trace
+    /// recorder) and then converts with [`CoreBrain::brain_step`].
+    pub fn controller_mut(&mut self) -> &mut Controller {
+        &mut self.ctl
     }
 
-    fn step(&mut self, m: &Meas, t: f64) -> BrainStep {
-        let cmd = self.ctl.step(
-            &Measurements {
-                q_c: m.q_c,
-                qd_c: m.qd_c,
-                q_g: m.q_g,
-                qd_g: m.qd_g,
-                f: m.f,
-            },
-            t,
-        );
+    /// The simulator's view of one of the controller's commands (names and options only).
+    pub fn brain_step(&mut self, cmd: &Command) -> BrainStep {
         let tel = cmd.telemetry;
         let phase = tel.phase.unwrap_or(Phase::Fault);
         self.bimanual_seen |= matches!(phase, Phase::Bimanual | Phase::PreCut);
@@ -86,6 +77,28 @@ impl Brain for CoreBrain {
             },
             clearance_damped: tel.clearance.damped,
         }
+    }
+}
+
+/// The core's measurements from the simulator's.
+pub fn measurements(m: &Meas) -> Measurements {
+    Measurements {
+        q_c: m.q_c,
+        qd_c: m.qd_c,
+        q_g: m.q_g,
+        qd_g: m.qd_g,
+        f: m.f,
+    }
+}
+
+impl Brain for CoreBrain {
+    fn ingest(&mut self, frame: &Frame, t: f64) {
+        let _ = self.ctl.ingest_frame(frame, t);
+    }
+
+    fn step(&mut self, m: &Meas, t: f64) -> BrainStep {
+        let cmd = self.ctl.step(&measurements(m), t);
+        self.brain_step(&cmd)
     }
 
     /// Fig. 2: the core's own perception of `frame`; the sample classes (removed by an

@@ -1,0 +1,74 @@
+//! `precut record --scene NAME|FILE --out FILE [--seed N] [--duration S] [--config FILE]
+//! [--level L]`: a simulated run with the core controller, every core call (inputs and
+//! outputs) written to a golden trace (format: [`crate::golden`]). Prints a JSON summary;
+//! exit 0 when the trace is written (whatever the run's outcome), 2 on bad input or a failure
+//! (nothing written then).
+
+use std::path::PathBuf;
+
+use anyhow::{bail, Result};
+use serde_json::{json, Value};
+
+use crate::cli::sim::config_for;
+use crate::golden::{self, Compression, NoProbe, RecordOptions};
+use crate::sim::scene::Scene;
+
+/// Arguments of `precut record`.
+#[derive(Clone, Debug, clap::Args)]
+pub struct Args {
+    /// Built-in scene name (as `precut sim`) or a scene file (JSON).
+    #[arg(long, value_name = "NAME|FILE", default_value = "mockup-vine")]
+    pub scene: String,
+    /// The trace to write.
+    #[arg(long, value_name = "FILE")]
+    pub out: PathBuf,
+    /// Seed of every random model (default: the scene's).
+    #[arg(long, value_name = "N")]
+    pub seed: Option<u64>,
+    /// Simulated duration [s] (default: the scene's).
+    #[arg(long, value_name = "S")]
+    pub duration: Option<f64>,
+    /// Controller configuration (default: fixtures/config/paper.json; arms from the scene).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// zlib level of the body, 0 (none: uncompressed body) to 9.
+    #[arg(long, value_name = "L", default_value_t = 9)]
+    pub level: u32,
+}
+
+/// The whole subcommand: the JSON summary, or the error (exit 2).
+pub fn run(args: &Args) -> Result<Value> {
+    let scene = Scene::load(&args.scene)?;
+    let cfg = config_for(&scene, args.config.as_deref())?;
+    if let Some(d) = args.duration {
+        if !(d.is_finite() && d > 0.0 && d <= 3600.0) {
+            bail!("--duration must be in (0, 3600] s, got {d}");
+        }
+    }
+    if args.level > 9 {
+        bail!("--level must be 0..=9, got {}", args.level);
+    }
+    let opts = RecordOptions {
+        seed: args.seed,
+        duration: args.duration,
+        compression: match args.level {
+            0 => Compression::None,
+            l => Compression::Zlib(l),
+        },
+        threads: 2,
+    };
+    let r = golden::record(&scene, &cfg, &args.out, opts, &mut NoProbe)?;
+    Ok(json!({
+        "out": r.path.display().to_string(),
+        "scene": r.summary.scene,
+        "seed": r.summary.seed,
+        "frames": r.frames,
+        "cycles": r.cycles,
+        "stem_frames": r.stem_frames,
+        "bytes": r.bytes,
+        "final_phase": r.summary.final_phase,
+        "bimanual_start_s": r.summary.bimanual_start_s,
+        "reached_precut": r.summary.reached_precut,
+        "reason": r.summary.reason,
+    }))
+}

@@ -1,0 +1,58 @@
+//! Golden per-cycle traces: every input the core's `Controller` received in a simulated run and
+//! every output it produced, so that a later build can replay the inputs and prove its outputs
+//! are the same, bit for bit (`precut record`, `precut verify`).
+//!
+//! # File format, version 1
+//!
+//! All integers little-endian; every `f64` is stored as its IEEE-754 bits (`u64`), so values
+//! round-trip exactly (−0.0, subnormals, NaN payloads included).
+//!
+//! **Header** (never compressed):
+//!
+//! | offset | size | field |
+//! | --- | --- | --- |
+//! | 0 | 8 | magic `PRECUTGT` |
+//! | 8 | 4 | format version (`u32`, 1) |
+//! | 12 | 4 | body compression (`u32`: 0 none, 1 zlib) |
+//! | 16 | 8 | ingest records (frames) (`u64`) |
+//! | 24 | 8 | step records (cycles) (`u64`) |
+//! | 32 | 8 | simulator seed (`u64`, information) |
+//! | 40 | 8 | simulated duration asked for [s] (`f64`, information) |
+//! | 48 | 24 | p_r0, the initial ROI center given to `Controller::new` [m] (3 × `f64`) |
+//! | 72 | 4 + n | scene name (`u32` length ≤ 4096, UTF-8) |
+//! | … | 4 + n | configuration given to `Controller::new` (`u32` length ≤ 1 MiB, JSON in the layout of `fixtures/config/paper.json`; the recorder checks that it reads back to the same bits) |
+//!
+//! **Body** (from the end of the header to the end of the file; with compression 1, one zlib
+//! stream of it, RFC 1950, Adler-32 checked): records in call order, each starting with a kind
+//! byte.
+//!
+//! - `F` (0x46), one `ingest_frame(frame, t)` call: `t`, the frame's capture time, p_c (3),
+//!   p_g (3), stem range (`f64`s); the drop counters non-finite, stem-out-of-range, frame-full,
+//!   stem-full (4 × `u32`, each ≤ 2^20); n_S and n_W − n_S (`u32`, ≤ `STEM_CAP`, sum ≤
+//!   `FRAME_CAP`); the points, stem points S then the rest, in push order, as byte planes: with
+//!   c = 3·n_W coordinates (x, y, z of each point), byte k (k = 0 … 7, least significant first)
+//!   of coordinate i is at `k·c + i`; then the outputs.
+//! - `S` (0x53), one `step(meas, t)` call: `t`, q_c, qd_c, q_g, qd_g (6 each), f (3) (28 ×
+//!   `f64`); then the outputs.
+//! - `E` (0x45), last: the frame and cycle counts again (2 × `u64`). Nothing may follow.
+//!
+//! **Outputs**: a `u16` count (≤ 4096), then each value as a type byte and its payload: 1 `f64`
+//! (8 bytes of bits), 2 integer (`u64`), 3 bool (one byte, 0 or 1), 4 text (`u8` length, UTF-8).
+//! The values are what [`fields::command`] and [`fields::ingest`] list, in their order: the
+//! whole `Command` (qd_c, qd_g, every `Telemetry` field) and the whole `IngestReport` (its
+//! kind and, when accepted, every `Percept` field). An `Option` is a bool `NAME?` followed by
+//! the value when present; an enum is its stable snake_case name.
+//!
+//! Errors name the header byte, or the record index and its body byte (after decompression;
+//! for an uncompressed body also the file byte). A change of the layout above changes the
+//! version; a change of the list of outputs (a new telemetry field) shows in `verify` as a
+//! mismatch naming the first field that differs, and the traces are then regenerated.
+
+pub mod fields;
+pub mod format;
+pub mod record;
+pub mod verify;
+
+pub use format::{Compression, TraceError};
+pub use record::{record, NoProbe, Probe, RecordOptions, Recorded};
+pub use verify::{verify, verify_file, Mismatch, Verified};

@@ -1,0 +1,293 @@
+//! `precut record`: a simulated run with the core controller, every core call and its outputs
+//! written to a trace.
+
+use std::fs::File;
+use std::path::{Path, PathBuf};
+
+use anyhow::{anyhow, bail, Context, Result};
+use precut_core::cloud::Frame;
+use precut_core::config::Config;
+use precut_core::controller::IngestReport;
+
+use super::fields::{self, Flat};
+use super::format::{Compression, FrameView, Header, TraceWriter};
+use crate::report::summary::Summary;
+use crate::sim::core_brain::{measurements, CoreBrain};
+use crate::sim::runner::{self, Brain, BrainStep, Explained, Meas, Options};
+use crate::sim::scene::Scene;
+
+/// Called right around every core call (`ingest_frame`, `step`) and nothing else: e.g. to arm
+/// an allocation counter. The default does nothing.
+pub trait Probe: Send {
+    fn enter(&mut self) {}
+    fn exit(&mut self) {}
+}
+
+/// A probe that does nothing.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct NoProbe;
+
+impl Probe for NoProbe {}
+
+/// The core's controller behind the simulator's [`Brain`], each call and its outputs written.
+struct Recorder<'p, P: Probe> {
+    core: CoreBrain,
+    w: TraceWriter<File>,
+    probe: &'p mut P,
+    flat: Flat,
+    /// The first write error (the run goes on; the recording fails at its end).
+    err: Option<std::io::Error>,
+    /// Frames from which the core estimated a stem model.
+    stem_frames: u64,
+}
+
+impl<P: Probe> Brain for Recorder<'_, P> {
+    fn ingest(&mut self, frame: &Frame, t: f64) {
+        let ctl = self.core.controller_mut();
+        self.probe.enter();
+        let report = ctl.ingest_frame(frame, t);
+        self.probe.exit();
+        if let IngestReport::Accepted(p) = &report {
+            self.stem_frames += u64::from(p.stem.is_some());
+        }
+        self.flat.clear();
+        fields::ingest(&mut self.flat, &report);
+        if self.err.is_none() {
+            if let Err(e) = self.w.ingest(t, &FrameView::of(frame), &self.flat.values) {
+                self.err = Some(e);
+            }
+        }
+    }
+
+    fn step(&mut self, m: &Meas, t: f64) -> BrainStep {
+        let meas = measurements(m);
+        let ctl = self.core.controller_mut();
+        self.probe.enter();
+        let cmd = ctl.step(&meas, t);
+        self.probe.exit();
+        self.flat.clear();
+        fields::command(&mut self.flat, &cmd);
+        if self.err.is_none() {
+            if let Err(e) = self.w.step(t, &meas, &self.flat.values) {
+                self.err = Some(e);
+            }
+        }
+        self.core.brain_step(&cmd)
+    }
+
+    fn explain(&mut self, frame: &Frame) -> Option<Explained> {
+        self.core.explain(frame)
+    }
+}
+
+/// How to record.
+#[derive(Clone, Copy, Debug)]
+pub struct RecordOptions {
+    /// Overrides the scene's seed.
+    pub seed: Option<u64>,
+    /// Overrides the scene's duration [s].
+    pub duration: Option<f64>,
+    pub compression: Compression,
+    /// Render threads of the simulated camera.
+    pub threads: usize,
+}
+
+impl Default for RecordOptions {
+    fn default() -> Self {
+        RecordOptions {
+            seed: None,
+            duration: None,
+            compression: Compression::Zlib(9),
+            threads: 2,
+        }
+    }
+}
+
+/// A written trace.
+#[derive(Clone, Debug)]
+pub struct Recorded {
+    pub path: PathBuf,
+    /// Ingest and step records written.
+    pub frames: u64,
+    pub cycles: u64,
+    /// Frames from which the core estimated a stem model (the stem was visible).
+    pub stem_frames: u64,
+    /// Size of the file [bytes].
+    pub bytes: u64,
+    /// The simulator's summary of the run.
+    pub summary: Summary,
+}
+
+/// The configuration as JSON that reads back to the same bits (checked here, once).
+pub fn config_bytes(cfg: &Config) -> Result<Vec<u8>> {
+    let bytes = serde_json::to_vec(cfg).context("cannot encode the configuration")?;
+    let back = Config::from_json(&bytes)
+        .map_err(|e| anyhow!("the encoded configuration does not read back: {e}"))?;
+    let again = serde_json::to_vec(&back).context("cannot encode the configuration")?;
+    if back != *cfg || again != bytes {
+        bail!("the configuration does not round-trip exactly through JSON");
+    }
+    Ok(bytes)
+}
+
+/// Stack of the recording thread [bytes]: the controller is built by value before it is boxed.
+const RECORD_STACK: usize = 256 << 20;
+
+/// Runs `scene` with `cfg` and writes every core call to `out` (atomically: a temporary file
+/// next to it, renamed when complete). `probe` is called around each core call.
+pub fn record<P: Probe>(
+    scene: &Scene,
+    cfg: &Config,
+    out: &Path,
+    opts: RecordOptions,
+    probe: &mut P,
+) -> Result<Recorded> {
+    let config = config_bytes(cfg)?;
+    let header = Header {
+        compression: opts.compression,
+        frames: 0,
+        cycles: 0,
+        seed: opts.seed.unwrap_or(scene.seed),
+        duration: opts.duration.unwrap_or(scene.duration_s),
+        p_r0: scene.p_r0,
+        scene: scene.name.clone(),
+        config,
+    };
+    let name = out
+        .file_name()
+        .ok_or_else(|| anyhow!("--out {} names no file", out.display()))?;
+    let tmp = out.with_file_name(format!(
+        ".{}.tmp-{}",
+        name.to_string_lossy(),
+        std::process::id()
+    ));
+    let file = File::create(&tmp).with_context(|| format!("cannot create {}", tmp.display()))?;
+    let result = (|| -> Result<Recorded> {
+        let w = TraceWriter::new(file, &header)
+            .with_context(|| format!("cannot write {}", tmp.display()))?;
+        let (w, summary, err, stem_frames) = std::thread::scope(|s| {
+            std::thread::Builder::new()
+                .name("precut-record".into())
+                .stack_size(RECORD_STACK)
+                .spawn_scoped(s, move || -> Result<_> {
+                    let mut rec = Recorder {
+                        core: CoreBrain::new(cfg, &scene.p_r0)?,
+                        w,
+                        probe,
+                        flat: Flat::new(),
+                        err: None,
+                        stem_frames: 0,
+                    };
+                    let outcome = runner::run(
+                        scene,
+                        cfg.joint_space.dt,
+                        cfg.camera_arm.r,
+                        cfg.grasp_arm.f_d,
+                        &mut rec,
+                        Options {
+                            seed: opts.seed,
+                            duration: opts.duration,
+                            full_res: false,
+                            threads: opts.threads.max(1),
+                            progress: None,
+                        },
+                    )?;
+                    Ok((rec.w, outcome.summary, rec.err, rec.stem_frames))
+                })
+                .context("cannot start the recording thread")?
+                .join()
+                .map_err(|_| anyhow!("the recording thread panicked"))?
+        })?;
+        if let Some(e) = err {
+            return Err(e).with_context(|| format!("cannot write {}", tmp.display()));
+        }
+        let (frames, cycles) = w.counts();
+        let file = w
+            .finish()
+            .with_context(|| format!("cannot write {}", tmp.display()))?;
+        file.sync_all()
+            .with_context(|| format!("cannot write {}", tmp.display()))?;
+        let bytes = file.metadata().map(|m| m.len()).unwrap_or(0);
+        drop(file);
+        std::fs::rename(&tmp, out).with_context(|| format!("cannot write {}", out.display()))?;
+        Ok(Recorded {
+            path: out.to_path_buf(),
+            frames,
+            cycles,
+            stem_frames,
+            bytes,
+            summary,
+        })
+    })();
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::golden::format::{Record, TraceReader};
+    use crate::golden::verify::verify_file;
+
+    #[test]
+    fn the_paper_configuration_round_trips_through_json() {
+        let scene = Scene::load("mockup-vine").unwrap();
+        let cfg = crate::cli::sim::config_for(&scene, None).unwrap();
+        let b = config_bytes(&cfg).unwrap();
+        assert_eq!(Config::from_json(&b).unwrap(), cfg);
+    }
+
+    /// A short run recorded and verified; the probe saw exactly the core calls.
+    #[test]
+    fn a_short_recording_verifies() {
+        #[derive(Default)]
+        struct Calls {
+            open: bool,
+            n: u64,
+        }
+        impl Probe for Calls {
+            fn enter(&mut self) {
+                assert!(!self.open);
+                self.open = true;
+                self.n += 1;
+            }
+            fn exit(&mut self) {
+                assert!(self.open);
+                self.open = false;
+            }
+        }
+        let scene = Scene::load("open-stem").unwrap();
+        let cfg = crate::cli::sim::config_for(&scene, None).unwrap();
+        let dir = std::env::temp_dir().join(format!("precut-golden-unit-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let out = dir.join("short.trace");
+        let mut calls = Calls::default();
+        let opts = RecordOptions {
+            duration: Some(0.1),
+            compression: Compression::Zlib(1),
+            ..Default::default()
+        };
+        let rec = record(&scene, &cfg, &out, opts, &mut calls).unwrap();
+        assert_eq!(rec.cycles, 51);
+        assert_eq!(rec.frames, 2);
+        assert_eq!(calls.n, rec.frames + rec.cycles);
+        let v = verify_file(&out).unwrap();
+        assert!(v.ok, "{v:?}");
+        assert_eq!((v.frames, v.cycles), (rec.frames, rec.cycles));
+        // The recorded frames hold what the camera saw.
+        let mut r = TraceReader::new(File::open(&out).unwrap()).unwrap();
+        let mut points = 0;
+        while let Some(rec) = r.next_record().unwrap() {
+            if let Record::Ingest { frame, .. } = rec {
+                points += frame.rest.len();
+            }
+        }
+        assert!(points > 2000, "{points}");
+        // No temporary file is left behind.
+        let left: Vec<_> = std::fs::read_dir(&dir).unwrap().collect();
+        assert_eq!(left.len(), 1, "{left:?}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
