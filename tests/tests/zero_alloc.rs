@@ -165,3 +165,80 @@ fn ingest_and_step_allocate_nothing_over_closed_loops() {
     // Without frames the controller faults (frame timeout) and stops: that path too.
     assert!(runs[2].1.phases[3] > 0, "{:?}", runs[2].1);
 }
+
+/// Arms the counter around each core call of a recorded simulator run.
+#[derive(Default)]
+struct ArmedCalls {
+    calls: u64,
+    allocations: u64,
+}
+
+impl precut_host::golden::Probe for ArmedCalls {
+    fn enter(&mut self) {
+        self.calls += 1;
+        EVENTS.with(|e| e.set(0));
+        ARMED.with(|a| a.set(true));
+    }
+    fn exit(&mut self) {
+        ARMED.with(|a| a.set(false));
+        self.allocations += EVENTS.with(|e| e.get());
+    }
+}
+
+/// Issue 6, items 1 and 2 in one simulator run: the whole default `mockup-vine` run (to the
+/// pre-cut state) with the counter armed only inside `Controller::ingest_frame` and
+/// `Controller::step`; 0 allocations, one armed window per frame and per cycle. The same run
+/// is recorded as a golden trace and `verify` replays it bit for bit.
+#[test]
+fn whole_mockup_run_allocates_nothing_and_its_trace_verifies() {
+    use precut_host::cli::sim::config_for;
+    use precut_host::golden::{self, Compression, RecordOptions};
+    use precut_host::sim::scene::Scene;
+
+    let scene = Scene::load("mockup-vine").unwrap();
+    let cfg = config_for(&scene, None).unwrap();
+    let out =
+        std::env::temp_dir().join(format!("precut-whole-mockup-{}.trace", std::process::id()));
+    let mut probe = ArmedCalls::default();
+    let opts = RecordOptions {
+        compression: Compression::Zlib(1),
+        ..Default::default()
+    };
+    let rec = golden::record(&scene, &cfg, &out, opts, &mut probe).unwrap();
+    let s = &rec.summary;
+    println!(
+        "{} frames, {} cycles, {} bytes, {} armed calls, {} allocations",
+        rec.frames, rec.cycles, rec.bytes, probe.calls, probe.allocations
+    );
+    assert!(s.reached_precut, "{}", s.reason);
+    assert!(s.bimanual_start_s.is_some());
+    assert_eq!(probe.allocations, 0, "{} armed calls", probe.calls);
+    assert_eq!(probe.calls, rec.frames + rec.cycles);
+    // The run's own counts: cycles 0..=n stepped; every captured frame but those still in
+    // flight (the capture latency, at most 2 frames) was handed over.
+    assert_eq!(rec.cycles, s.cycles + 1);
+    assert!(
+        rec.frames <= u64::from(s.frames) && rec.frames + 2 >= u64::from(s.frames),
+        "{} frames ingested, {} captured",
+        rec.frames,
+        s.frames
+    );
+    assert!(rec.frames > 800 && rec.cycles > 14_000, "{rec:?}");
+    let v = golden::verify_file(&out);
+    std::fs::remove_file(&out).unwrap();
+    let v = v.unwrap();
+    assert!(v.ok, "{:?}", v.mismatch);
+    assert_eq!((v.frames, v.cycles), (rec.frames, rec.cycles));
+}
+
+/// The counter sees an allocation made inside an armed window of the probe.
+#[test]
+fn the_probe_counts_allocations_inside_its_window() {
+    use precut_host::golden::Probe;
+    let mut p = ArmedCalls::default();
+    p.enter();
+    black_box(Vec::<u8>::with_capacity(8));
+    p.exit();
+    black_box(Vec::<u8>::with_capacity(8));
+    assert_eq!((p.calls, p.allocations), (1, 2), "alloc + dealloc");
+}
