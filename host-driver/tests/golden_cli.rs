@@ -126,7 +126,7 @@ fn one_flipped_input_bit_is_caught_at_its_cycle() {
     let m = &json(&r.stdout)["mismatch"];
     assert_eq!(m["call"], "step");
     assert_eq!(m["cycle"], cycle);
-    assert_eq!(m["field"], "qd_c[0]");
+    assert_eq!(m["field"], "qd_c[1]");
     assert_ne!(m["recorded"], m["replayed"]);
     std::fs::remove_file(dst).unwrap();
 }

@@ -967,7 +967,7 @@ mod tests {
     /// named error.
     #[test]
     fn mutated_traces_never_panic() {
-        let mut rng = crate::camera::testutil::XorShift(0x5eed_601d_e11);
+        let mut rng = crate::camera::testutil::XorShift(0x05ee_d601_de11);
         for c in [Compression::None, Compression::Zlib(6)] {
             let base = write_bytes(c, &sample_records());
             let mut errors = 0;

@@ -290,4 +290,42 @@ mod tests {
         assert_eq!(left.len(), 1, "{left:?}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
+
+    /// Seeded mutations of a real (uncompressed) trace through the whole of `verify`: header,
+    /// configuration, frame rebuild and replay never panic; each ends in a result or an error.
+    #[test]
+    fn mutated_real_traces_never_panic_in_verify() {
+        let scene = Scene::load("open-stem").unwrap();
+        let cfg = crate::cli::sim::config_for(&scene, None).unwrap();
+        let dir = std::env::temp_dir().join(format!("precut-golden-mut-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let out = dir.join("m.trace");
+        let opts = RecordOptions {
+            duration: Some(0.05),
+            compression: Compression::None,
+            ..Default::default()
+        };
+        record(&scene, &cfg, &out, opts, &mut NoProbe).unwrap();
+        let base = std::fs::read(&out).unwrap();
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert!(crate::golden::verify(&base[..]).unwrap().ok);
+        let mut rng = crate::camera::testutil::XorShift(0x0bad_c0de_0006);
+        let (mut ok, mut mismatch, mut error) = (0, 0, 0);
+        for _ in 0..150 {
+            let mut b = base.clone();
+            crate::camera::testutil::mutate(&mut rng, &mut b);
+            match crate::golden::verify(&b[..]) {
+                Ok(v) if v.ok => ok += 1,
+                Ok(_) => mismatch += 1,
+                Err(e) => {
+                    assert!(!e.to_string().is_empty());
+                    error += 1;
+                }
+            }
+        }
+        assert!(
+            error > 50 && mismatch > 0,
+            "{ok} ok, {mismatch} mismatches, {error} errors"
+        );
+    }
 }
