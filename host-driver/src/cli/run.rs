@@ -1,6 +1,7 @@
 //! `precut run`: the deployment — both arms, the camera, the 500 Hz loop (see
 //! [`crate::rt::r#loop`]). Prints the summary JSON; writes `--stats` JSON; the exit code names
-//! the reason for a fault.
+//! the reason for a fault. `--sim SCENE`: the same against two in-process emulators and the
+//! scene's world ([`crate::rt::simworld`]), with `--camera sim:SCENE` implied.
 
 use std::net::IpAddr;
 use std::path::PathBuf;
@@ -11,20 +12,27 @@ use clap::Args;
 use super::BadInput;
 use crate::rt::r#loop::{self, ArmEndpoint, RunParams};
 use crate::rt::rtsetup::RtRequest;
+use crate::rt::simworld;
 use crate::rt::source;
+use crate::sim::scene::Scene;
 use crate::ur::port;
 
 #[derive(Debug, Args)]
 pub struct RunArgs {
     /// Address of the camera arm's controller.
-    #[arg(long)]
-    pub camera_arm: IpAddr,
+    #[arg(long, required_unless_present = "sim", conflicts_with = "sim")]
+    pub camera_arm: Option<IpAddr>,
     /// Address of the grasping arm's controller.
-    #[arg(long)]
-    pub grasp_arm: IpAddr,
+    #[arg(long, required_unless_present = "sim", conflicts_with = "sim")]
+    pub grasp_arm: Option<IpAddr>,
     /// Camera: sim:SCENE, bag:FILE, db3:FILE, or synthetic[:HZ] (a built-in test scene).
-    #[arg(long)]
-    pub camera: String,
+    #[arg(long, required_unless_present = "sim", conflicts_with = "sim")]
+    pub camera: Option<String>,
+    /// Run against two emulated arms on 127.0.0.1 / 127.0.0.2 in the world of this scene
+    /// (built-in name or scene file), with its camera (`--camera sim:SCENE`) and crop; the
+    /// configuration's arms are the scene's; default duration: the scene's.
+    #[arg(long, value_name = "NAME|FILE")]
+    pub sim: Option<String>,
     /// Configuration (default: the paper's, fixtures/config/paper.json).
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -113,17 +121,27 @@ pub fn run(a: RunArgs) -> anyhow::Result<RunResult> {
     if a.stall_cycles == 0 {
         return Err(bad("--stall-cycles must be at least 1".into()));
     }
-    let spec = source::parse_source(&a.camera).map_err(bad)?;
     let config = source::load_config(a.config.as_deref())?;
-    let src = source::open_source(&spec, &config).map_err(|e| bad(format!("{e:#}")))?;
+    let scene = match &a.sim {
+        Some(name) => Some(Scene::load(name).map_err(|e| bad(format!("--sim: {e:#}")))?),
+        None => None,
+    };
+    let src = match (&scene, &a.camera) {
+        (None, Some(camera)) => {
+            let spec = source::parse_source(camera).map_err(bad)?;
+            Some(source::open_source(&spec, &config).map_err(|e| bad(format!("{e:#}")))?)
+        }
+        _ => None,
+    };
+    let host = |h: Option<IpAddr>, sim: IpAddr| h.unwrap_or(sim);
     let mut p = RunParams::new(
         ArmEndpoint {
-            host: a.camera_arm,
+            host: host(a.camera_arm, simworld::CAMERA_HOST),
             rtde_port: a.camera_rtde_port,
             script_port: a.camera_script_port,
         },
         ArmEndpoint {
-            host: a.grasp_arm,
+            host: host(a.grasp_arm, simworld::GRASP_HOST),
             rtde_port: a.grasp_rtde_port,
             script_port: a.grasp_script_port,
         },
@@ -139,15 +157,25 @@ pub fn run(a: RunArgs) -> anyhow::Result<RunResult> {
     p.watchdog_hz = a.watchdog_hz;
     p.stop_accel = a.stop_accel;
     p.roi_center = a.roi_center;
-    // The control thread: the one that runs `run`, with room for the stack pre-fault.
-    let handle = std::thread::Builder::new()
-        .name("precut control".into())
-        .stack_size(32 << 20)
-        .spawn(move || r#loop::run(&p, src))
-        .context("starting the control thread")?;
-    let out = handle
-        .join()
-        .map_err(|_| anyhow::anyhow!("the control thread panicked"))??;
+    let (out, sim_summary) = match (scene, src) {
+        (Some(scene), _) => {
+            let r = simworld::run(&scene, p)?;
+            (r.outcome, Some(r.summary))
+        }
+        (None, Some(src)) => {
+            // The control thread: the one that runs `run`, with room for the stack pre-fault.
+            let handle = std::thread::Builder::new()
+                .name("precut control".into())
+                .stack_size(32 << 20)
+                .spawn(move || r#loop::run(&p, src))
+                .context("starting the control thread")?;
+            let out = handle
+                .join()
+                .map_err(|_| anyhow::anyhow!("the control thread panicked"))??;
+            (out, None)
+        }
+        (None, None) => return Err(bad("--camera is required without --sim".into())),
+    };
     if let Some(path) = &a.stats {
         let text = serde_json::to_string_pretty(&out.stats)? + "\n";
         std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?;
@@ -171,7 +199,10 @@ pub fn run(a: RunArgs) -> anyhow::Result<RunResult> {
         eprintln!("precut run: stopped both arms: {d}");
     }
     Ok(RunResult {
-        summary: serde_json::to_value(&out.summary)?,
+        summary: match &sim_summary {
+            Some(s) => serde_json::to_value(s)?,
+            None => serde_json::to_value(&out.summary)?,
+        },
         exit_code: out.exit_code,
     })
 }

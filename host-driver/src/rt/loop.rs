@@ -42,7 +42,7 @@ use anyhow::Context;
 use precut_core::cloud::Frame;
 use precut_core::config::Config;
 use precut_core::controller::{
-    Controller, FramePreparer, IngestReport, Measurements, PreparedFrame,
+    Command, Controller, FramePreparer, IngestReport, Measurements, PreparedFrame,
 };
 use precut_core::coordinate::Phase;
 use precut_core::kinematics::rpy_to_rotation;
@@ -113,6 +113,18 @@ pub struct RunParams {
     pub tare_samples: usize,
     /// Override of the source's initial ROI center [m].
     pub roi_center: Option<[f64; 3]>,
+    /// Called on the control thread at the start of every cycle, right after the wake-up
+    /// (tests: arm an allocation counter across steady-state cycles). `None` in production.
+    pub cycle_hook: Option<fn(&CycleMark)>,
+}
+
+/// What [`RunParams::cycle_hook`] is told at the start of a cycle.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct CycleMark {
+    /// Cycles completed before this one.
+    pub cycle: u64,
+    /// Prepared frames the controller has adopted so far.
+    pub frames_adopted: u64,
 }
 
 impl RunParams {
@@ -132,6 +144,7 @@ impl RunParams {
             stop_accel: 20.0,
             tare_samples: 250,
             roi_center: None,
+            cycle_hook: None,
         }
     }
 }
@@ -247,6 +260,75 @@ pub struct RunSummary {
     /// Whether speedStop was acknowledged by each arm at the end.
     pub camera_arm_stopped: bool,
     pub grasp_arm_stopped: bool,
+    /// How the task went, from the controller's telemetry (the same quantities as the
+    /// simulator's summary).
+    #[serde(flatten)]
+    pub task: TaskSummary,
+}
+
+/// The task's outcome as the controller reported it, for comparison with `precut sim`.
+/// Times are from the loop's first control cycle [s]; "final" is the last cycle's telemetry.
+#[derive(Clone, Copy, Debug, Default, Serialize, PartialEq)]
+pub struct TaskSummary {
+    pub bimanual_start_s: Option<f64>,
+    pub precut_time_s: Option<f64>,
+    /// ‖p_r − p_c‖ [m] and the ROI radius r [m].
+    pub final_distance_m: f64,
+    pub roi_radius_m: f64,
+    pub final_theta_deg: f64,
+    /// Position error, alignment and n_cᵀf once the grasp direction is known (bimanual).
+    pub final_position_error_m: Option<f64>,
+    pub final_alignment_deg: Option<f64>,
+    pub final_force_n: Option<f64>,
+    pub desired_force_n: f64,
+    /// Stem points of the first cycle with a frame, at the bimanual start, at the end.
+    pub stem_points_start: Option<u32>,
+    pub stem_points_bimanual: Option<u32>,
+    pub stem_points_end: u32,
+    /// Measured joints at the first and the last control cycle [rad].
+    pub q_c_first: [f64; 6],
+    pub q_c_last: [f64; 6],
+    pub q_g_first: [f64; 6],
+    pub q_g_last: [f64; 6],
+    /// The joint displacement the commands asked for: Σ qd_cmd · dt over the cycles [rad].
+    pub commanded_dq_c: [f64; 6],
+    pub commanded_dq_g: [f64; 6],
+}
+
+impl TaskSummary {
+    /// Folds one cycle in. O(1), no allocation.
+    fn record(&mut self, first: bool, t: f64, m: &Measurements, cmd: &Command, dt: f64) {
+        let tel = &cmd.telemetry;
+        if first {
+            self.q_c_first = m.q_c;
+            self.q_g_first = m.q_g;
+        }
+        self.q_c_last = m.q_c;
+        self.q_g_last = m.q_g;
+        for i in 0..6 {
+            self.commanded_dq_c[i] += cmd.qd_c[i] * dt;
+            self.commanded_dq_g[i] += cmd.qd_g[i] * dt;
+        }
+        if self.stem_points_start.is_none() && tel.visible_stem_points > 0 {
+            self.stem_points_start = Some(tel.visible_stem_points);
+        }
+        let bimanual = matches!(tel.phase, Some(Phase::Bimanual | Phase::PreCut));
+        if bimanual && self.bimanual_start_s.is_none() {
+            self.bimanual_start_s = Some(t);
+            self.stem_points_bimanual = Some(tel.visible_stem_points);
+        }
+        if tel.phase == Some(Phase::PreCut) && self.precut_time_s.is_none() {
+            self.precut_time_s = Some(t);
+        }
+        self.final_distance_m = tel.distance;
+        self.final_theta_deg = tel.theta.to_degrees();
+        self.stem_points_end = tel.visible_stem_points;
+        let grasp_known = self.bimanual_start_s.is_some() && tel.n_c.is_some();
+        let g = |v: f64| grasp_known.then_some(v);
+        self.final_position_error_m = g(tel.position_error);
+        self.final_alignment_deg = g(tel.alignment.to_degrees());
+        self.final_force_n = g(tel.force_along_n_c);
+    }
 }
 
 /// The result of a run: the summary, the statistics and the exit code.
@@ -450,6 +532,7 @@ fn camera_thread(
 ) {
     let now = move || MonoNs::now().secs_since(t0);
     while !stop.load(Ordering::Relaxed) {
+        side.source.wait_until_due(&now);
         // The newest view if one arrived, else the previous one.
         let _ = side.view.take_newest();
         let view = *side.view.current();
@@ -564,6 +647,12 @@ pub fn run(p: &RunParams, source: Box<dyn FrameSource>) -> anyhow::Result<RunOut
     let mut last_phase = Phase::Reach;
     let t_start_wall = Instant::now();
     let mut duration_s = 0.0;
+    let mut task = TaskSummary {
+        roi_radius_m: cfg.camera_arm.r,
+        desired_force_n: cfg.grasp_arm.f_d,
+        ..TaskSummary::default()
+    };
+    let mut t_first: Option<f64> = None;
 
     // Tare while holding still (kicking both watchdogs).
     let setup = hold_and_sample(&mut cam, &mut grasp, p.tare_samples.max(1));
@@ -580,6 +669,12 @@ pub fn run(p: &RunParams, source: Box<dyn FrameSource>) -> anyhow::Result<RunOut
                 rtsetup::sleep_until(schedule.deadline());
                 let wake = MonoNs::now();
                 stats.wakeup.record(wake.us_since(schedule.deadline()));
+                if let Some(hook) = p.cycle_hook {
+                    hook(&CycleMark {
+                        cycle: stats.cycles,
+                        frames_adopted,
+                    });
+                }
                 let t = wake.secs_since(t0);
                 let sig = SIGNAL.load(Ordering::Relaxed);
                 if sig != 0 {
@@ -620,6 +715,8 @@ pub fn run(p: &RunParams, source: Box<dyn FrameSource>) -> anyhow::Result<RunOut
                     f: tare.gripper_force_on_crop(&st_g.actual_tcp_force, &r_wb),
                 };
                 let cmd = ctl.step(&m, t);
+                let t_task = t - *t_first.get_or_insert(t);
+                task.record(stats.cycles == 0, t_task, &m, &cmd, dt);
                 if let Some(f) = cmd.telemetry.fault {
                     break Some(RunFault::Core(f));
                 }
@@ -756,6 +853,7 @@ pub fn run(p: &RunParams, source: Box<dyn FrameSource>) -> anyhow::Result<RunOut
         frames_adopted,
         camera_arm_stopped: stopped[Which::Camera as usize],
         grasp_arm_stopped: stopped[Which::Grasp as usize],
+        task,
     };
     Ok(RunOutcome {
         summary,

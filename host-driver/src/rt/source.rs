@@ -4,8 +4,8 @@
 //!
 //! Recordings (`bag:FILE`, `db3:FILE`) play through [`RecordingSource`]: the camera module's
 //! decimation, deprojection and red labelling, placed in the world with the camera arm's pose
-//! at delivery, paced by the recorded stamps. The simulator's camera (`sim:SCENE`) implements
-//! the same trait once it is in the host; until then [`open_source`] refuses it clearly.
+//! at delivery, paced by the recorded stamps. The simulator's camera (`sim:SCENE`) is
+//! [`super::simsource::SimSource`].
 
 use std::time::Duration;
 
@@ -31,6 +31,12 @@ pub trait FrameSource: Send {
     /// Called once with the arms' initial joints [rad], before the loop; returns the task's
     /// initial ROI center p_r0 [m] if the source knows it (a detector, a scene file).
     fn start(&mut self, q_c0: &[f64; 6], q_g0: &[f64; 6]) -> anyhow::Result<Option<Vec3>>;
+
+    /// Waits (bounded, at most one camera period) until the next capture is due, so that the
+    /// caller can then take the arms' newest state for [`FrameSource::next_frame`] (a source
+    /// that captures at a fixed rate sees the arms as they are at the capture). Default: no
+    /// wait.
+    fn wait_until_due(&mut self, _now: &dyn Fn() -> f64) {}
 
     /// Waits (bounded, at most one camera period) until the next frame is due and fills
     /// `frame` with it, stamped with `now()` [s, loop clock] at capture. `Ok(false)`: the
@@ -86,9 +92,11 @@ pub fn parse_source(s: &str) -> Result<SourceSpec, String> {
 pub fn open_source(spec: &SourceSpec, cfg: &Config) -> anyhow::Result<Box<dyn FrameSource>> {
     match spec {
         SourceSpec::Synthetic { hz } => Ok(Box::new(SyntheticSource::new(cfg, *hz))),
-        SourceSpec::Sim(scene) => anyhow::bail!(
-            "--camera sim:{scene}: the simulator's camera is not in this build yet (use synthetic)"
-        ),
+        SourceSpec::Sim(scene) => {
+            let scene = crate::sim::scene::Scene::load(scene)
+                .with_context(|| format!("--camera sim:{scene}"))?;
+            Ok(Box::new(super::simsource::SimSource::new(scene, cfg)))
+        }
         SourceSpec::Bag(p) | SourceSpec::Db3(p) => {
             anyhow::ensure!(p.is_file(), "--camera: {} is not a file", p.display());
             Ok(Box::new(RecordingSource::new(cfg, p.clone())))
