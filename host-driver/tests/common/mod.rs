@@ -21,6 +21,11 @@ pub fn repo() -> PathBuf {
 }
 
 pub fn precut(args: &[&str]) -> Run {
+    precut_limited(args, RUN_LIMIT)
+}
+
+/// [`precut`] with another hard time limit (for runs in real time that take longer).
+pub fn precut_limited(args: &[&str], limit: Duration) -> Run {
     let mut child = Command::new(env!("CARGO_BIN_EXE_precut"))
         .args(args)
         .current_dir(repo())
@@ -34,10 +39,10 @@ pub fn precut(args: &[&str]) -> Run {
         if let Some(s) = child.try_wait().expect("wait") {
             break s;
         }
-        if start.elapsed() > RUN_LIMIT {
+        if start.elapsed() > limit {
             let _ = child.kill();
             let _ = child.wait();
-            panic!("precut {args:?} exceeded {RUN_LIMIT:?}");
+            panic!("precut {args:?} exceeded {limit:?}");
         }
         std::thread::sleep(Duration::from_millis(5));
     };

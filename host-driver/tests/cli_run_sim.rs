@@ -1,0 +1,192 @@
+//! `precut run --sim SCENE`: the deployment path in real time against two in-process UR5e
+//! emulators (127.0.0.1, 127.0.0.2, loopback only) in a scene's world — the simulator's
+//! camera and crop. Every run of the binary has a hard time limit.
+
+mod common;
+
+use std::time::Duration;
+
+use common::{precut, precut_limited};
+use precut_host::cli::sim::{config_for, simulate};
+use precut_host::sim::runner::Options;
+use precut_host::sim::scene::Scene;
+use serde_json::Value;
+
+fn arr6(v: &Value, key: &str) -> [f64; 6] {
+    let a = v[key]
+        .as_array()
+        .unwrap_or_else(|| panic!("{key} missing: {v}"));
+    assert_eq!(a.len(), 6, "{key}");
+    std::array::from_fn(|i| a[i].as_f64().unwrap())
+}
+
+fn tmp(name: &str) -> std::path::PathBuf {
+    std::env::temp_dir().join(format!("precut-runsim-{}-{name}", std::process::id()))
+}
+
+/// A few seconds of the mock-up: the loop ran with no fault, both files were written, and each
+/// emulated arm moved as the controller commanded: every joint the commands moved by more
+/// than 0.1 rad moved the same way by about as much (the emulators' own joints, not the
+/// loop's measurements), and the grasping arm — not commanded in the reach phase — did not move.
+#[test]
+fn a_few_seconds_move_the_emulated_arms_as_commanded() {
+    let stats = tmp("stats.json");
+    let _ = std::fs::remove_file(&stats);
+    let r = precut(&[
+        "run",
+        "--sim",
+        "mockup-vine",
+        "--duration",
+        "3",
+        "--stats",
+        stats.to_str().unwrap(),
+    ]);
+    assert_eq!(r.code, Some(0), "stderr: {}\nstdout: {}", r.stderr, r.stdout);
+    let s: Value = serde_json::from_str(&r.stdout).expect("summary JSON");
+    assert_eq!(s["fault"], Value::Null, "{s}");
+    assert_eq!(s["reached_precut"], Value::Bool(false));
+    assert_eq!(s["scene"], "mockup-vine");
+    let d = s["duration_s"].as_f64().unwrap();
+    assert!((2.9..4.0).contains(&d), "duration {d}");
+    assert!(s["frames_adopted"].as_u64().unwrap() > 10, "{s}");
+    assert_eq!(s["camera_arm_stopped"], Value::Bool(true));
+    assert_eq!(s["grasp_arm_stopped"], Value::Bool(true));
+    // Stopped: both emulators' joint velocities read back zero.
+    for key in ["camera_arm_qd_end", "grasp_arm_qd_end"] {
+        assert!(arr6(&s, key).iter().all(|v| *v == 0.0), "{key}: {s}");
+    }
+    // The emulators started at the scene's joints.
+    let scene = Scene::load("mockup-vine").unwrap();
+    assert_eq!(arr6(&s, "camera_arm_q_start"), scene.q0_camera);
+    assert_eq!(arr6(&s, "grasp_arm_q_start"), scene.q0_grasp);
+    let mut moved = 0;
+    for (arm, cmd_key) in [("camera_arm", "commanded_dq_c"), ("grasp_arm", "commanded_dq_g")] {
+        let q0 = arr6(&s, &format!("{arm}_q_start"));
+        let q1 = arr6(&s, &format!("{arm}_q_end"));
+        let cmd = arr6(&s, cmd_key);
+        for i in 0..6 {
+            let dq = q1[i] - q0[i];
+            if cmd[i].abs() > 0.1 {
+                moved += 1;
+                // Less than commanded by the speedj ramps, cycles the loaded emulator lost;
+                // more by the stop's deceleration.
+                let ratio = dq / cmd[i];
+                assert!(
+                    (0.6..=1.2).contains(&ratio),
+                    "{arm} joint {i}: moved {dq:.4} rad, commanded {:.4} rad",
+                    cmd[i]
+                );
+            } else if cmd[i] == 0.0 {
+                assert!(dq.abs() < 1e-9, "{arm} joint {i} moved {dq} uncommanded");
+            }
+        }
+    }
+    assert!(moved >= 2, "the commands moved too little to judge: {s}");
+    // The camera got closer to the ROI and turned towards it.
+    assert!(s["final_distance_m"].as_f64().unwrap() < 0.78, "{s}");
+    // The statistics.
+    let st: Value = serde_json::from_str(&std::fs::read_to_string(&stats).unwrap()).unwrap();
+    assert!(st["cycles"].as_u64().unwrap() > 1000, "{st}");
+    assert!(st["missed_deadlines"].is_u64());
+    for h in ["wakeup_latency_us", "compute_us"] {
+        for k in ["p50", "p99", "p999", "max"] {
+            assert!(st[h][k].as_f64().unwrap() >= 0.0, "{h}.{k}: {st}");
+        }
+        assert!(st[h]["p50"].as_f64() <= st[h]["max"].as_f64());
+    }
+    assert!(st["realtime"].is_boolean());
+    std::fs::remove_file(&stats).unwrap();
+}
+
+#[test]
+fn sim_and_arm_addresses_exclude_each_other_and_bad_scenes_are_named() {
+    let r = precut(&["run", "--sim", "no-such-scene", "--duration", "1"]);
+    assert_eq!(r.code, Some(2), "{}", r.stderr);
+    assert!(r.stderr.contains("no-such-scene"), "{}", r.stderr);
+    let r = precut(&[
+        "run",
+        "--sim",
+        "mockup-vine",
+        "--camera-arm",
+        "127.0.0.1",
+        "--duration",
+        "1",
+    ]);
+    assert_eq!(r.code, Some(2), "{}", r.stderr);
+    let r = precut(&["run", "--camera", "sim:no-such-scene", "--camera-arm", "127.0.0.1", "--grasp-arm", "127.0.0.2"]);
+    assert_eq!(r.code, Some(2), "{}", r.stderr);
+    assert!(r.stderr.contains("no-such-scene"), "{}", r.stderr);
+}
+
+/// The scene of the outcome-match test (the suite's quickest to the pre-cut state).
+const MATCH_SCENE: &str = "mockup-vine";
+/// Real-time run limit of the outcome-match test.
+const MATCH_LIMIT: Duration = Duration::from_secs(120);
+/// How far the real-time run's phase times may be from the simulator's [s]: the real-time
+/// path adds RTDE and camera-thread delays and the machine's scheduling, the simulator none.
+const TIME_TOLERANCE_S: f64 = 3.0;
+
+/// `precut run --sim SCENE` to the pre-cut state ends as the in-process `precut sim` of the
+/// same scene, within the simulator issue's tolerances.
+#[test]
+fn run_sim_reaches_the_precut_state_as_the_simulator_does() {
+    let scene = Scene::load(MATCH_SCENE).unwrap();
+    let cfg = config_for(&scene, None).unwrap();
+    let sim = simulate(
+        &scene,
+        &cfg,
+        Options {
+            threads: 1,
+            ..Default::default()
+        },
+    )
+    .unwrap()
+    .summary;
+    assert!(sim.reached_precut, "{}", sim.reason);
+    let r = precut_limited(&["run", "--sim", MATCH_SCENE], MATCH_LIMIT);
+    assert_eq!(r.code, Some(0), "stderr: {}\nstdout: {}", r.stderr, r.stdout);
+    let s: Value = serde_json::from_str(&r.stdout).expect("summary JSON");
+    println!("sim: {}\nrun: {s}", sim.to_json());
+    let f = |k: &str| {
+        s[k].as_f64()
+            .unwrap_or_else(|| panic!("{k} missing or null: {s}"))
+    };
+    assert_eq!(s["reached_precut"], Value::Bool(true), "{s}");
+    assert_eq!(s["fault"], Value::Null);
+    assert_eq!(s["stem_torn"], Value::Bool(false));
+    // Issue 4's tolerances, on both.
+    for (name, dist, theta, pe, al, force) in [
+        (
+            "sim",
+            sim.final_distance_m,
+            sim.final_theta_deg,
+            sim.final_position_error_m.unwrap(),
+            sim.final_alignment_deg.unwrap(),
+            sim.final_force_n.unwrap(),
+        ),
+        (
+            "run",
+            f("final_distance_m"),
+            f("final_theta_deg"),
+            f("final_position_error_m"),
+            f("final_alignment_deg"),
+            f("final_force_n"),
+        ),
+    ] {
+        assert!(dist < f("roi_radius_m"), "{name}: distance {dist}");
+        assert!(theta < 1.0, "{name}: theta {theta}");
+        assert!(pe < 0.002, "{name}: position error {pe}");
+        assert!(al < 2.0, "{name}: alignment {al}");
+        assert!((force - f("desired_force_n")).abs() < 0.15, "{name}: force {force}");
+    }
+    for (k, want) in [
+        ("bimanual_start_s", sim.bimanual_start_s.unwrap()),
+        ("precut_time_s", sim.precut_time_s.unwrap()),
+    ] {
+        let got = f(k);
+        assert!(
+            (got - want).abs() < TIME_TOLERANCE_S,
+            "{k}: run {got:.2} s vs sim {want:.2} s"
+        );
+    }
+}

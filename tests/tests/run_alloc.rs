@@ -1,0 +1,129 @@
+//! The control thread of `precut run` allocates nothing per cycle: the whole cycle — the
+//! newest RTDE state of both arms, the adoption of a prepared camera frame from the hand-off,
+//! `Controller::step`, speedj to both arms, publishing the joints to the camera thread, the
+//! statistics — over 1000 steady-state cycles of a real `precut run --sim mockup-vine`
+//! against the two in-process emulators (loopback only), with frames arriving meanwhile.
+//!
+//! A counting global allocator (this test binary's own), per thread and armed only on the
+//! control thread (through the loop's cycle hook) from cycle [`ARM_AT`] to [`DISARM_AT`]:
+//! the camera thread (rendering and perception allocate freely there), the emulators and the
+//! setup are not counted. The counter is shown to count on the same thread, in the hook.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::hint::black_box;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use precut_host::rt::r#loop::{ArmEndpoint, CycleMark, RunParams};
+use precut_host::rt::simworld::{self, CAMERA_HOST, GRASP_HOST};
+use precut_host::rt::source::load_config;
+use precut_host::sim::scene::Scene;
+
+struct Counting;
+
+thread_local! {
+    static ARMED: Cell<bool> = const { Cell::new(false) };
+    static EVENTS: Cell<u64> = const { Cell::new(0) };
+}
+
+fn note() {
+    let _ = ARMED.try_with(|a| {
+        if a.get() {
+            let _ = EVENTS.try_with(|e| e.set(e.get() + 1));
+        }
+    });
+}
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        note();
+        // SAFETY: forwarding to the system allocator with the caller's layout.
+        unsafe { System.alloc(l) }
+    }
+    unsafe fn alloc_zeroed(&self, l: Layout) -> *mut u8 {
+        note();
+        // SAFETY: as above.
+        unsafe { System.alloc_zeroed(l) }
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        // SAFETY: `p` was allocated by `System` with layout `l`.
+        unsafe { System.dealloc(p, l) }
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
+        note();
+        // SAFETY: as above.
+        unsafe { System.realloc(p, l, n) }
+    }
+}
+
+#[global_allocator]
+static A: Counting = Counting;
+
+/// First counted cycle (0.6 s into the loop: buffers at their working size, frames flowing).
+const ARM_AT: u64 = 300;
+/// First cycle not counted.
+const DISARM_AT: u64 = 1300;
+
+static CANARY: AtomicU64 = AtomicU64::new(0);
+static COUNTED: AtomicU64 = AtomicU64::new(u64::MAX);
+static FRAMES_AT_ARM: AtomicU64 = AtomicU64::new(0);
+static FRAMES_AT_DISARM: AtomicU64 = AtomicU64::new(0);
+
+fn events() -> u64 {
+    EVENTS.with(|e| e.get())
+}
+
+/// Runs on the control thread at the start of every cycle.
+fn hook(m: &CycleMark) {
+    if m.cycle == ARM_AT - 1 {
+        // The counter counts on this thread.
+        ARMED.with(|a| a.set(true));
+        let before = events();
+        let b = black_box(Box::new(m.cycle));
+        drop(b);
+        CANARY.store(events() - before, Ordering::SeqCst);
+        ARMED.with(|a| a.set(false));
+    } else if m.cycle == ARM_AT {
+        FRAMES_AT_ARM.store(m.frames_adopted, Ordering::SeqCst);
+        EVENTS.with(|e| e.set(0));
+        ARMED.with(|a| a.set(true));
+    } else if m.cycle == DISARM_AT {
+        ARMED.with(|a| a.set(false));
+        COUNTED.store(events(), Ordering::SeqCst);
+        FRAMES_AT_DISARM.store(m.frames_adopted, Ordering::SeqCst);
+    }
+}
+
+#[test]
+fn the_control_threads_cycle_allocates_nothing() {
+    let scene = Scene::load("mockup-vine").unwrap();
+    let mut p = RunParams::new(
+        ArmEndpoint::new(CAMERA_HOST),
+        ArmEndpoint::new(GRASP_HOST),
+        load_config(None).unwrap(),
+    );
+    p.duration = Some(4.0);
+    p.cycle_hook = Some(hook);
+    // Not a deadline test (a shared machine, no RT kernel): do not let a slow stretch end
+    // the run before the window closes.
+    p.miss_streak_limit = 1_000;
+    p.stall_cycles = 250;
+    let out = simworld::run(&scene, p).unwrap();
+    let s = &out.summary.run;
+    assert_eq!(s.fault, None, "{:?}", s.fault_detail);
+    assert!(s.cycles > DISARM_AT, "only {} cycles", s.cycles);
+    assert_eq!(CANARY.load(Ordering::SeqCst), 1, "the counter does not count");
+    let frames = FRAMES_AT_DISARM.load(Ordering::SeqCst) - FRAMES_AT_ARM.load(Ordering::SeqCst);
+    assert!(
+        frames >= 10,
+        "only {frames} frames adopted in the counted window"
+    );
+    // The commands moved the camera arm during the window (a real cycle, not an idle one).
+    assert!(s.task.commanded_dq_c.iter().any(|v| v.abs() > 0.05));
+    assert_eq!(
+        COUNTED.load(Ordering::SeqCst),
+        0,
+        "allocations on the control thread in {} steady-state cycles",
+        DISARM_AT - ARM_AT
+    );
+}
