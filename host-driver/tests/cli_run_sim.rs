@@ -20,6 +20,12 @@ fn arr6(v: &Value, key: &str) -> [f64; 6] {
     std::array::from_fn(|i| a[i].as_f64().unwrap())
 }
 
+/// This machine is a shared 2-core VM without an RT kernel: its vCPUs are descheduled for up
+/// to ~10 ms at times, which the default streak limit (5 missed deadlines) would stop the run
+/// for. These tests are about the arms and the outcome, not deadlines (the fault tests in
+/// cli_run.rs cover the streak fault).
+const STREAK: &str = "50";
+
 fn tmp(name: &str) -> std::path::PathBuf {
     std::env::temp_dir().join(format!("precut-runsim-{}-{name}", std::process::id()))
 }
@@ -38,10 +44,18 @@ fn a_few_seconds_move_the_emulated_arms_as_commanded() {
         "mockup-vine",
         "--duration",
         "3",
+        "--max-missed-streak",
+        STREAK,
         "--stats",
         stats.to_str().unwrap(),
     ]);
-    assert_eq!(r.code, Some(0), "stderr: {}\nstdout: {}", r.stderr, r.stdout);
+    assert_eq!(
+        r.code,
+        Some(0),
+        "stderr: {}\nstdout: {}",
+        r.stderr,
+        r.stdout
+    );
     let s: Value = serde_json::from_str(&r.stdout).expect("summary JSON");
     assert_eq!(s["fault"], Value::Null, "{s}");
     assert_eq!(s["reached_precut"], Value::Bool(false));
@@ -60,7 +74,10 @@ fn a_few_seconds_move_the_emulated_arms_as_commanded() {
     assert_eq!(arr6(&s, "camera_arm_q_start"), scene.q0_camera);
     assert_eq!(arr6(&s, "grasp_arm_q_start"), scene.q0_grasp);
     let mut moved = 0;
-    for (arm, cmd_key) in [("camera_arm", "commanded_dq_c"), ("grasp_arm", "commanded_dq_g")] {
+    for (arm, cmd_key) in [
+        ("camera_arm", "commanded_dq_c"),
+        ("grasp_arm", "commanded_dq_g"),
+    ] {
         let q0 = arr6(&s, &format!("{arm}_q_start"));
         let q1 = arr6(&s, &format!("{arm}_q_end"));
         let cmd = arr6(&s, cmd_key);
@@ -113,17 +130,29 @@ fn sim_and_arm_addresses_exclude_each_other_and_bad_scenes_are_named() {
         "1",
     ]);
     assert_eq!(r.code, Some(2), "{}", r.stderr);
-    let r = precut(&["run", "--camera", "sim:no-such-scene", "--camera-arm", "127.0.0.1", "--grasp-arm", "127.0.0.2"]);
+    let r = precut(&[
+        "run",
+        "--camera",
+        "sim:no-such-scene",
+        "--camera-arm",
+        "127.0.0.1",
+        "--grasp-arm",
+        "127.0.0.2",
+    ]);
     assert_eq!(r.code, Some(2), "{}", r.stderr);
     assert!(r.stderr.contains("no-such-scene"), "{}", r.stderr);
 }
 
-/// The scene of the outcome-match test (the suite's quickest to the pre-cut state).
+/// The scene of the outcome-match test: the suite's quickest to the pre-cut state (28.97 s
+/// simulated; open-stem, leaf-occluded and wire-near-stem take 32.5–33 s).
 const MATCH_SCENE: &str = "mockup-vine";
 /// Real-time run limit of the outcome-match test.
 const MATCH_LIMIT: Duration = Duration::from_secs(120);
 /// How far the real-time run's phase times may be from the simulator's [s]: the real-time
-/// path adds RTDE and camera-thread delays and the machine's scheduling, the simulator none.
+/// path adds RTDE and camera-thread delays, frames skipped when rendering falls behind and the
+/// machine's scheduling, and its camera starts during the setup (before the first control
+/// cycle, from which the run's times count); the simulator has none of these. Measured: the
+/// run about 0.2–0.6 s earlier; 3 s keeps the test about the outcome on a loaded machine.
 const TIME_TOLERANCE_S: f64 = 3.0;
 
 /// `precut run --sim SCENE` to the pre-cut state ends as the in-process `precut sim` of the
@@ -143,8 +172,17 @@ fn run_sim_reaches_the_precut_state_as_the_simulator_does() {
     .unwrap()
     .summary;
     assert!(sim.reached_precut, "{}", sim.reason);
-    let r = precut_limited(&["run", "--sim", MATCH_SCENE], MATCH_LIMIT);
-    assert_eq!(r.code, Some(0), "stderr: {}\nstdout: {}", r.stderr, r.stdout);
+    let r = precut_limited(
+        &["run", "--sim", MATCH_SCENE, "--max-missed-streak", STREAK],
+        MATCH_LIMIT,
+    );
+    assert_eq!(
+        r.code,
+        Some(0),
+        "stderr: {}\nstdout: {}",
+        r.stderr,
+        r.stdout
+    );
     let s: Value = serde_json::from_str(&r.stdout).expect("summary JSON");
     println!("sim: {}\nrun: {s}", sim.to_json());
     let f = |k: &str| {
@@ -177,7 +215,10 @@ fn run_sim_reaches_the_precut_state_as_the_simulator_does() {
         assert!(theta < 1.0, "{name}: theta {theta}");
         assert!(pe < 0.002, "{name}: position error {pe}");
         assert!(al < 2.0, "{name}: alignment {al}");
-        assert!((force - f("desired_force_n")).abs() < 0.15, "{name}: force {force}");
+        assert!(
+            (force - f("desired_force_n")).abs() < 0.15,
+            "{name}: force {force}"
+        );
     }
     for (k, want) in [
         ("bimanual_start_s", sim.bimanual_start_s.unwrap()),

@@ -112,7 +112,11 @@ fn the_control_threads_cycle_allocates_nothing() {
     let s = &out.summary.run;
     assert_eq!(s.fault, None, "{:?}", s.fault_detail);
     assert!(s.cycles > DISARM_AT, "only {} cycles", s.cycles);
-    assert_eq!(CANARY.load(Ordering::SeqCst), 1, "the counter does not count");
+    assert_eq!(
+        CANARY.load(Ordering::SeqCst),
+        1,
+        "the counter does not count"
+    );
     let frames = FRAMES_AT_DISARM.load(Ordering::SeqCst) - FRAMES_AT_ARM.load(Ordering::SeqCst);
     assert!(
         frames >= 10,

@@ -116,6 +116,16 @@ pub fn setup_current_thread(req: &RtRequest) -> RtReport {
     r
 }
 
+/// SCHED_FIFO at `priority` for the calling thread only (no mlockall, no pinning); whether
+/// the kernel accepted it.
+pub fn fifo_current_thread(priority: i32) -> bool {
+    let param = libc::sched_param {
+        sched_priority: priority.clamp(*PRIORITY_RANGE.start(), *PRIORITY_RANGE.end()),
+    };
+    // SAFETY: plain syscall on the calling thread with a valid struct.
+    unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) == 0 }
+}
+
 /// Back to SCHED_OTHER for the calling thread (after the loop, before the slow shutdown).
 pub fn drop_realtime() {
     let param = libc::sched_param { sched_priority: 0 };

@@ -13,6 +13,12 @@
 //! arms the watchdogs and runs the 500 Hz loop with speedj to both emulators, to the pre-cut
 //! state or the duration (default: the scene's).
 //!
+//! The emulators and the simulated camera stand for machines of their own (the arms'
+//! controllers, the camera): when permitted they take SCHED_FIFO just below the control
+//! thread's priority ([`WORLD_PRIORITY_BELOW`]; the camera one lower still, so that a render
+//! never holds up an arm's cycle), so that the host's other load (a shared
+//! machine, no RT kernel) slows neither the arms' 2 ms cycle nor the frame rate.
+//!
 //! Nothing here holds a law: the world is the simulator's models, the controller the core's.
 
 use std::cell::RefCell;
@@ -45,6 +51,10 @@ pub const GRASP_HOST: IpAddr = IpAddr::V4(Ipv4Addr::new(127, 0, 0, 2));
 pub const CROP_WEIGHT_N: f64 = 0.25 * 9.81;
 /// A constant sensor offset, base frame [N] (removed by the tare as well).
 pub const SENSOR_OFFSET_N: [f64; 3] = [0.4, -0.3, 0.2];
+
+/// The world's threads (emulators, camera) run this far below the control thread's SCHED_FIFO
+/// priority: the control thread still preempts them.
+pub const WORLD_PRIORITY_BELOW: i32 = 1;
 
 /// Time the emulators may outlive the requested duration (setup, stop) [s]: their hard limit.
 const EMULATOR_SLACK_S: f64 = 60.0;
@@ -136,6 +146,15 @@ impl SimWorld {
     /// Starts both emulators at the scene's initial joints; they end by themselves after
     /// `max` (a hard limit).
     pub fn start(scene: &Scene, max: Duration) -> anyhow::Result<SimWorld> {
+        Self::start_with_priority(scene, max, None)
+    }
+
+    /// [`SimWorld::start`], the emulator threads at SCHED_FIFO `priority` when permitted.
+    pub fn start_with_priority(
+        scene: &Scene,
+        max: Duration,
+        priority: Option<i32>,
+    ) -> anyhow::Result<SimWorld> {
         let emu = |host: IpAddr, q0: [f64; 6]| EmulatorConfig {
             q0,
             ..EmulatorConfig::ephemeral(host)
@@ -147,6 +166,12 @@ impl SimWorld {
         let monitor = Arc::new(CropMonitor::default());
         let model = CropForce::new(scene, monitor.clone());
         grasp.with(move |e| e.robot.force_model = Box::new(model));
+        if let Some(p) = priority {
+            // Best effort, on each emulator's own thread.
+            for h in [&camera, &grasp] {
+                h.with(move |_| super::rtsetup::fifo_current_thread(p));
+            }
+        }
         Ok(SimWorld {
             camera,
             grasp,
@@ -215,12 +240,15 @@ pub fn run(scene: &Scene, mut params: RunParams) -> anyhow::Result<SimRunOutcome
     let duration = params.duration.unwrap_or(scene.duration_s);
     params.duration = Some(duration);
     let max = Duration::from_secs_f64(duration + EMULATOR_SLACK_S);
-    let world = SimWorld::start(scene, max)?;
+    let world_priority = (params.rt.priority - WORLD_PRIORITY_BELOW).max(1);
+    let world = SimWorld::start_with_priority(scene, max, Some(world_priority))?;
     let (cam_ep, grasp_ep) = world.endpoints();
     params.camera_arm = cam_ep;
     params.grasp_arm = grasp_ep;
     let mut source = SimSource::new(scene.clone(), &params.config);
     source.attach_crop(world.monitor.torn.clone());
+    // Below the emulators: a 10 ms render must not hold up an arm's 2 ms cycle.
+    source.run_realtime((world_priority - 1).max(1));
     let (q_c0, _, q_g0, _) = world.joints();
     let handle = std::thread::Builder::new()
         .name("precut control".into())
@@ -231,8 +259,8 @@ pub fn run(scene: &Scene, mut params: RunParams) -> anyhow::Result<SimRunOutcome
         .join()
         .map_err(|_| anyhow::anyhow!("the control thread panicked"))??;
     let (q_c1, qd_c1, q_g1, qd_g1) = world.joints();
-    let late = world.camera.with(|e| e.late_ticks_skipped)
-        + world.grasp.with(|e| e.late_ticks_skipped);
+    let late =
+        world.camera.with(|e| e.late_ticks_skipped) + world.grasp.with(|e| e.late_ticks_skipped);
     let summary = SimRunSummary {
         scene: scene.name.clone(),
         run: outcome.summary.clone(),
