@@ -227,9 +227,9 @@ mod tests {
         s.next_k = 0;
         s.render(0.0, &scene.q0_camera, &q_g, &mut b);
         assert_ne!(a.rest(), b.rest());
-        // And the camera arm moves the view.
+        // And the camera arm moves the view (wrist 2: the camera sits 0.1 m off its axis).
         let mut q_c = scene.q0_camera;
-        q_c[5] += 0.2;
+        q_c[4] += 0.2;
         let mut c = Box::new(Frame::new());
         s.next_k = 0;
         s.render(0.0, &q_c, &scene.q0_grasp, &mut c);

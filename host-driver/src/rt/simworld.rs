@@ -327,11 +327,14 @@ mod tests {
         let p = kin.fk(&q).translation.vector;
         let d = (p - base).norm();
         assert!((d - scene.stem.length - 0.01).abs() < 1e-4, "{d}");
+        // Move there in 1 s (slowly: the stem's damping would tear it at a jump), then hold.
         let mut t = 250.0 * dt;
         let mut f = [0.0; 3];
-        for _ in 0..50 {
+        for k in 1..=600 {
             t += dt;
-            f = tare.gripper_force_on_crop(&m.tcp_force(t, &q, &[0.0; 6]), &r);
+            let s = (k as f64 / 500.0).min(1.0);
+            let q_k: [f64; 6] = std::array::from_fn(|i| q0[i] + s * (q[i] - q0[i]));
+            f = tare.gripper_force_on_crop(&m.tcp_force(t, &q_k, &[0.0; 6]), &r);
         }
         // Held still 1 cm stretched: T = k · 0.01, pulling the crop away from the base.
         let want = (p - base).normalize() * (scene.stem.stiffness * 0.01);
