@@ -57,22 +57,20 @@ pub const SLACK_EPS: f64 = 1e-9;
 /// candidates keeps the smallest-slack ones and reports [`BuildStatus::Truncated`].
 pub const PAIR_CAP: usize = 32_768;
 
-/// Cells per axis of the obstacle grid of [`PairIndex`]. The grid covers the obstacles that can
-/// reach any ray, which lie in the ball of radius max‖p_s − p_c‖ + R around p_c (R = d_a + d_o +
-/// margin). With stem points within `stem_range` = 0.7 m and the default R = 31 mm the box is
-/// ≤ 1.46 m wide, i.e. ≤ 36 + 3 cells of the natural size 4R/3: 48 keeps the natural cell size
-/// for every lab frame; a wider scene gets coarser cells (still exact, only slower).
-pub const GRID_AXIS: usize = 48;
+/// Pivots per group of the first culling level of [`PairIndex::build`] (pivots sorted along the
+/// stem's longest extent): each group culls the frame's candidates once against its central
+/// segment p_c → c_g with radius R + ρ_g, ρ_g = max ‖p_s − c_g‖ (a point p_c + λ(p_s − p_c) of a
+/// pivot's segment is within λ‖p_s − c_g‖ ≤ ρ_g of the central segment's point at λ). 64 pivots
+/// of a lab stem (≈ 190 over 7 cm) span ≈ 2.5 cm: a tube hardly wider than R.
+pub const GROUP_1: usize = 64;
 
-/// Cells of the obstacle grid (48³ = 110,592).
-pub const GRID_CELLS: usize = GRID_AXIS * GRID_AXIS * GRID_AXIS;
+/// Pivots per sub-group of the second culling level (within a [`GROUP_1`] group): 8 lab pivots
+/// span a few mm, so each pivot's exact test sees ≈ (1 + ρ/R)² times the pairs it keeps.
+pub const GROUP_2: usize = 8;
 
-/// Samples per segment walk: the clipped segment is ≤ √3·GRID_AXIS cells long and is sampled at
-/// half a cell, so ≤ 2√3·48 + 1 ≈ 168 samples; 4·GRID_AXIS bounds that with room to spare.
-const SAMPLE_CAP: usize = 4 * GRID_AXIS;
+const _: () = assert!(GROUP_2 >= 1 && GROUP_1 % GROUP_2 == 0 && STEM_CAP <= u16::MAX as usize);
 
 const _: () = assert!(PAIR_CAP > 0 && PAIR_CAP <= u32::MAX as usize);
-const _: () = assert!(GRID_AXIS >= 4 && GRID_CELLS < u32::MAX as usize);
 const _: () = assert!(FRAME_CAP < u32::MAX as usize);
 
 /// Parameters of eqs. (7)–(12).
@@ -448,45 +446,17 @@ pub struct PairIndex {
     n_s: usize,
     n_o: usize,
     stem: [Vec3; STEM_CAP],
-    /// Obstacles sorted by grid cell (counting sort; stable, so by index within a cell).
+    /// Pivot indices sorted along the stem (the finite ones; build only).
+    order: [u16; STEM_CAP],
+    /// The obstacles that survive the whole-stem cull, in slice order.
     obs: [Vec3; FRAME_CAP],
-    /// Original index (in the slice given to `build`) of each sorted obstacle.
+    /// Original index (in the slice given to `build`) of each kept obstacle.
     obs_orig: [u32; FRAME_CAP],
-    /// cell_start[c]..cell_start[c + 1] are the sorted obstacles of cell c.
-    cell_start: [u32; GRID_CELLS + 1],
-    /// Per-cell stamp of the pivot that last visited it (dedupe of the 27-cell walk).
-    stamp: [u32; GRID_CELLS],
+    /// Candidates (indices into `obs`) of the current pivot group and sub-group (build only).
+    list1: [u32; FRAME_CAP],
+    list2: [u32; FRAME_CAP],
     pairs: [Pair; PAIR_CAP],
     n_pairs: usize,
-}
-
-/// The grid geometry of one build.
-#[derive(Clone, Copy, Debug)]
-struct Grid {
-    lo: Vec3,
-    h: f64,
-    n: [usize; 3],
-}
-
-impl Grid {
-    #[inline]
-    fn axis_cell(&self, v: f64, lo: f64, n: usize) -> usize {
-        // Float → int casts saturate (NaN → 0): never out of range after the min.
-        let c = libm::floor((v - lo) / self.h) as usize;
-        c.min(n - 1)
-    }
-    #[inline]
-    fn cell3(&self, p: Vec3) -> [usize; 3] {
-        [
-            self.axis_cell(p.x, self.lo.x, self.n[0]),
-            self.axis_cell(p.y, self.lo.y, self.n[1]),
-            self.axis_cell(p.z, self.lo.z, self.n[2]),
-        ]
-    }
-    #[inline]
-    fn flat(&self, c: [usize; 3]) -> usize {
-        (c[2] * self.n[1] + c[1]) * self.n[0] + c[0]
-    }
 }
 
 impl Default for PairIndex {
@@ -514,10 +484,11 @@ impl PairIndex {
             n_s: 0,
             n_o: 0,
             stem: [Vec3::new(0.0, 0.0, 0.0); STEM_CAP],
+            order: [0; STEM_CAP],
             obs: [Vec3::new(0.0, 0.0, 0.0); FRAME_CAP],
             obs_orig: [0; FRAME_CAP],
-            cell_start: [0; GRID_CELLS + 1],
-            stamp: [0; GRID_CELLS],
+            list1: [0; FRAME_CAP],
+            list2: [0; FRAME_CAP],
             pairs: [Pair::ZERO; PAIR_CAP],
             n_pairs: 0,
         }
@@ -631,11 +602,23 @@ impl PairIndex {
         }
         let reach = self.params.d_a + self.params.d_o;
         let big_r = reach + self.margin + SLACK_EPS;
-        // Copy the pivots; the farthest one bounds the region any ray can reach.
+        // Copy the pivots; the farthest one bounds the region any ray can reach. Non-finite
+        // pivots give no pair (their distances are NaN) and are left out of the groups.
         let mut l_max: f64 = 0.0;
-        for (dst, &p_s) in self.stem.iter_mut().zip(stem) {
+        let mut lo = Vec3::repeat(f64::INFINITY);
+        let mut hi = Vec3::repeat(f64::NEG_INFINITY);
+        let mut n_fin = 0usize;
+        for (j, (dst, &p_s)) in self.stem.iter_mut().zip(stem).enumerate() {
             *dst = p_s;
             l_max = l_max.max((p_s - p_c0).norm());
+            if p_s.iter().all(|x| x.is_finite()) {
+                lo = lo.inf(&p_s);
+                hi = hi.sup(&p_s);
+                if let Some(o) = self.order.get_mut(n_fin) {
+                    *o = j as u16;
+                }
+                n_fin += 1;
+            }
         }
         self.n_s = stem.len();
         let ball = l_max + big_r;
@@ -646,150 +629,148 @@ impl PairIndex {
             self.exact_radius = f64::INFINITY;
             return BuildStatus::Complete;
         }
-        // Obstacles that can come within R of a segment lie in the ball B(p_c0, l_max + R):
-        // pre-cull the rest (exact), and take the bounding box of those kept.
-        let mut lo = Vec3::repeat(f64::INFINITY);
-        let mut hi = Vec3::repeat(f64::NEG_INFINITY);
+        // Sort the finite pivots along the longest extent of their box (ties by index), so
+        // that consecutive pivots are neighbours and the groups are compact.
+        let ext = hi - lo;
+        let axis = if ext.x >= ext.y && ext.x >= ext.z {
+            0
+        } else if ext.y >= ext.z {
+            1
+        } else {
+            2
+        };
+        {
+            let stem_buf = &self.stem;
+            let key = |j: u16| stem_buf.get(j as usize).map_or(0.0, |p| p[axis]);
+            let n = n_fin.min(STEM_CAP);
+            if let Some(order) = self.order.get_mut(..n) {
+                heap_sort_by(order, |a, b| match key(*a).total_cmp(&key(*b)) {
+                    core::cmp::Ordering::Less => true,
+                    core::cmp::Ordering::Greater => false,
+                    core::cmp::Ordering::Equal => a < b,
+                });
+            }
+        }
+        // Rounding allowance of the culling tests [m]: the exact test decides, the culls only
+        // must never drop a pair it would keep (errors are ≈ 1e-16 × the coordinates' size).
+        let scale = p_c0.amax() + l_max + big_r;
+        let tol = SLACK_EPS + 1e-12 * scale;
+        // Level 0: every obstacle against the whole stem's central segment (exact cull of the
+        // ones no ray can reach); the survivors keep their slice order.
+        let Some((c0, rho0)) = group_centre(&self.stem, &self.order, 0, n_fin) else {
+            self.exact_radius = f64::INFINITY;
+            return BuildStatus::Complete;
+        };
+        let seg0 = Seg::new(p_c0, c0, big_r + rho0 + tol);
         let mut n_kept = 0usize;
-        for &p_o in obstacles {
-            if (p_o - p_c0).norm() <= ball {
-                lo = lo.inf(&p_o);
-                hi = hi.sup(&p_o);
+        for (i, &p_o) in obstacles.iter().enumerate() {
+            if seg0.near(p_o) {
+                if let (Some(o), Some(oi)) =
+                    (self.obs.get_mut(n_kept), self.obs_orig.get_mut(n_kept))
+                {
+                    *o = p_o;
+                    *oi = i as u32;
+                }
                 n_kept += 1;
             }
         }
+        self.n_o = n_kept;
         if n_kept == 0 {
             self.exact_radius = f64::INFINITY;
             return BuildStatus::Complete;
         }
-        let ext = hi - lo;
-        let e_max = ext.max();
-        let h = (big_r * (4.0 / 3.0)).max(e_max / (GRID_AXIS - 3) as f64);
-        if !(h.is_finite() && h > 0.0) {
-            return BuildStatus::BadInput;
-        }
-        // Box expanded by one cell on every side: a segment point outside it is > h ≥ R from
-        // every obstacle.
-        let lo = lo - Vec3::repeat(h);
-        let n = [
-            axis_count(ext.x, h),
-            axis_count(ext.y, h),
-            axis_count(ext.z, h),
-        ];
-        let grid = Grid { lo, h, n };
-        let cells = n[0] * n[1] * n[2];
-        // Counting sort of the kept obstacles into cells.
-        for c in self.cell_start.iter_mut().take(cells + 1) {
-            *c = 0;
-        }
-        for &p_o in obstacles {
-            if (p_o - p_c0).norm() <= ball {
-                let c = grid.flat(grid.cell3(p_o));
-                if let Some(x) = self.cell_start.get_mut(c + 1) {
-                    *x += 1;
-                }
-            }
-        }
-        for c in 0..cells {
-            let prev = self.cell_start.get(c).copied().unwrap_or(0);
-            if let Some(x) = self.cell_start.get_mut(c + 1) {
-                *x += prev;
-            }
-        }
-        // Place (cell_start[c] is used as the running cursor, then restored by a shift).
-        for (i, &p_o) in obstacles.iter().enumerate() {
-            if (p_o - p_c0).norm() <= ball {
-                let c = grid.flat(grid.cell3(p_o));
-                if let Some(cur) = self.cell_start.get_mut(c) {
-                    let at = *cur as usize;
-                    *cur += 1;
-                    if let (Some(o), Some(oi)) = (self.obs.get_mut(at), self.obs_orig.get_mut(at)) {
-                        *o = p_o;
-                        *oi = i as u32;
+
+        // Levels 1 and 2 (pivot groups and sub-groups), then each pivot's exact test.
+        let keep_limit = reach + self.margin + SLACK_EPS;
+        let mut len = 0usize;
+        let mut heaped = false;
+        let mut candidates = 0u64;
+        let obs = &self.obs;
+        let stem_buf = &self.stem;
+        let order = &self.order;
+        let pairs = &mut self.pairs;
+        let mut g1 = 0usize;
+        while g1 < n_fin {
+            let e1 = (g1 + GROUP_1).min(n_fin);
+            let Some((c1, rho1)) = group_centre(stem_buf, order, g1, e1) else {
+                g1 = e1;
+                continue;
+            };
+            let seg1 = Seg::new(p_c0, c1, big_r + rho1 + tol);
+            let mut n1 = 0usize;
+            for k in 0..n_kept {
+                if let Some(&p_o) = obs.get(k) {
+                    if seg1.near(p_o) {
+                        if let Some(x) = self.list1.get_mut(n1) {
+                            *x = k as u32;
+                        }
+                        n1 += 1;
                     }
                 }
             }
-        }
-        // Now cell_start[c] = end of cell c = start of cell c + 1: shift right by one.
-        for c in (0..cells).rev() {
-            let v = self.cell_start.get(c).copied().unwrap_or(0);
-            if let Some(x) = self.cell_start.get_mut(c + 1) {
-                *x = v;
-            }
-        }
-        if let Some(x) = self.cell_start.get_mut(0) {
-            *x = 0;
-        }
-        self.n_o = n_kept;
-        for s in self.stamp.iter_mut().take(cells) {
-            *s = 0;
-        }
-
-        // Walk each segment p_c0 → p_s.
-        let keep_limit = reach + self.margin + SLACK_EPS;
-        let mut heap_len = 0usize;
-        let mut candidates = 0u64;
-        for j in 0..self.n_s {
-            let p_s = self.stem.get(j).copied().unwrap_or(p_c0);
-            let stamp = j as u32 + 1;
-            let Some((l0, l1)) = clip_segment(p_c0, p_s, grid.lo, grid.lo + dims_len(&grid)) else {
-                continue;
-            };
-            let seg = p_s - p_c0;
-            let len = seg.norm() * (l1 - l0);
-            let delta = 0.5 * h;
-            let mut count = libm::ceil(len / delta) as usize;
-            count = count.clamp(1, SAMPLE_CAP);
-            for i in 0..=count {
-                let lam = l0 + (l1 - l0) * (i as f64 / count as f64);
-                let q = p_c0 + seg * lam;
-                let c = grid.cell3(q);
-                for dz in 0..3usize {
-                    for dy in 0..3usize {
-                        for dx in 0..3usize {
-                            let (Some(cx), Some(cy), Some(cz)) = (
-                                (c[0] + dx).checked_sub(1),
-                                (c[1] + dy).checked_sub(1),
-                                (c[2] + dz).checked_sub(1),
-                            ) else {
-                                continue;
+            let mut g2 = g1;
+            while g2 < e1 {
+                let e2 = (g2 + GROUP_2).min(e1);
+                let Some((c2, rho2)) = group_centre(stem_buf, order, g2, e2) else {
+                    g2 = e2;
+                    continue;
+                };
+                let seg2 = Seg::new(p_c0, c2, big_r + rho2 + tol);
+                let mut n2 = 0usize;
+                for &k in self.list1.iter().take(n1) {
+                    if let Some(&p_o) = obs.get(k as usize) {
+                        if seg2.near(p_o) {
+                            if let Some(x) = self.list2.get_mut(n2) {
+                                *x = k;
+                            }
+                            n2 += 1;
+                        }
+                    }
+                }
+                for &j in order.iter().take(e2).skip(g2) {
+                    let Some(&p_s) = stem_buf.get(j as usize) else {
+                        continue;
+                    };
+                    for &k in self.list2.iter().take(n2) {
+                        let Some(&p_o) = obs.get(k as usize) else {
+                            continue;
+                        };
+                        let dist = point_segment_distance(p_o, p_c0, p_s);
+                        if dist <= keep_limit {
+                            candidates += 1;
+                            let pair = Pair {
+                                slack: dist - reach,
+                                j: j as u32,
+                                k,
                             };
-                            if cx >= n[0] || cy >= n[1] || cz >= n[2] {
-                                continue;
-                            }
-                            let cell = grid.flat([cx, cy, cz]);
-                            match self.stamp.get_mut(cell) {
-                                Some(s) if *s != stamp => *s = stamp,
-                                _ => continue,
-                            }
-                            let a = self.cell_start.get(cell).copied().unwrap_or(0) as usize;
-                            let b = self.cell_start.get(cell + 1).copied().unwrap_or(0) as usize;
-                            for k in a..b {
-                                let Some(&p_o) = self.obs.get(k) else {
-                                    break;
-                                };
-                                let dist = point_segment_distance(p_o, p_c0, p_s);
-                                if dist <= keep_limit {
-                                    candidates += 1;
-                                    let pair = Pair {
-                                        slack: dist - reach,
-                                        j: j as u32,
-                                        k: k as u32,
-                                    };
-                                    heap_len = heap_offer(&mut self.pairs, heap_len, pair);
+                            if len < PAIR_CAP {
+                                if let Some(x) = pairs.get_mut(len) {
+                                    *x = pair;
                                 }
+                                len += 1;
+                            } else {
+                                if !heaped {
+                                    heapify(pairs, len);
+                                    heaped = true;
+                                }
+                                heap_offer(pairs, len, pair);
                             }
                         }
                     }
                 }
+                g2 = e2;
             }
+            g1 = e1;
+        }
+        if !heaped {
+            heapify(pairs, len);
         }
         self.candidates = candidates;
-        // The largest kept slack bounds what truncation may have dropped.
+        // The largest kept slack (the heap's root) bounds what truncation may have dropped.
         let truncated = candidates > PAIR_CAP as u64;
-        let max_kept = self.pairs.first().map(|p| p.slack).unwrap_or(0.0);
-        heap_sort(&mut self.pairs, heap_len);
-        self.n_pairs = heap_len;
+        let max_kept = pairs.first().map(|p| p.slack).unwrap_or(0.0);
+        heap_sort(pairs, len);
+        self.n_pairs = len;
         if truncated {
             // Every dropped pair has slack ≥ max_kept, hence contributes nothing while
             // ‖Δp_c‖ + SLACK_EPS ≤ max_kept.
@@ -914,45 +895,121 @@ impl PairIndex {
     }
 }
 
-fn axis_count(ext: f64, h: f64) -> usize {
-    // floor(ext/h) + 3 (one cell of padding each side plus the partial cell) ≤ GRID_AXIS by the
-    // choice of h; clamp anyway so that no rounding can exceed the grid.
-    let c = libm::floor(ext / h) as usize;
-    c.saturating_add(3).clamp(1, GRID_AXIS)
+/// A segment a → b with a culling radius: [`Seg::near`] is true when a point lies within
+/// `radius` of it (squared distances, no sqrt; NaN points are never near).
+#[derive(Clone, Copy, Debug)]
+struct Seg {
+    a: Vec3,
+    ab: Vec3,
+    inv_l2: f64,
+    r2: f64,
 }
 
-fn dims_len(g: &Grid) -> Vec3 {
-    Vec3::new(
-        g.n[0] as f64 * g.h,
-        g.n[1] as f64 * g.h,
-        g.n[2] as f64 * g.h,
-    )
+impl Seg {
+    fn new(a: Vec3, b: Vec3, radius: f64) -> Self {
+        let ab = b - a;
+        let l2 = ab.dot(&ab);
+        Seg {
+            a,
+            ab,
+            inv_l2: if l2 > 0.0 { 1.0 / l2 } else { 0.0 },
+            r2: radius * radius,
+        }
+    }
+    #[inline]
+    fn near(&self, q: Vec3) -> bool {
+        let aq = q - self.a;
+        let t = aq.dot(&self.ab) * self.inv_l2;
+        // `max`/`min` rather than `clamp`: no assertion, and NaN gives 0.
+        let t = t.max(0.0).min(1.0);
+        let d = aq - self.ab * t;
+        d.dot(&d) <= self.r2
+    }
 }
 
-/// Liang–Barsky: the parameter range [λ0, λ1] ⊆ [0, 1] of a + λ(b − a) inside the box
-/// [lo, hi], or None when the segment misses it.
-fn clip_segment(a: Vec3, b: Vec3, lo: Vec3, hi: Vec3) -> Option<(f64, f64)> {
-    let d = b - a;
-    let mut l0: f64 = 0.0;
-    let mut l1: f64 = 1.0;
-    for i in 0..3 {
-        let (ai, di, lo_i, hi_i) = (a[i], d[i], lo[i], hi[i]);
-        if di == 0.0 {
-            if ai < lo_i || ai > hi_i {
-                return None;
+/// Centroid c and radius ρ = max ‖p_s − c‖ [m] of the pivots `order[from..to]`, or None when
+/// the range is empty. Bounded work: O(to − from).
+fn group_centre(stem: &[Vec3], order: &[u16], from: usize, to: usize) -> Option<(Vec3, f64)> {
+    let mut c = Vec3::zeros();
+    let mut n = 0usize;
+    for &j in order.iter().take(to).skip(from) {
+        if let Some(p) = stem.get(j as usize) {
+            c += p;
+            n += 1;
+        }
+    }
+    if n == 0 {
+        return None;
+    }
+    let c = c / n as f64;
+    let mut rho: f64 = 0.0;
+    for &j in order.iter().take(to).skip(from) {
+        if let Some(p) = stem.get(j as usize) {
+            rho = rho.max((p - c).norm());
+        }
+    }
+    Some((c, rho))
+}
+
+/// Makes `heap[..len]` a max-heap by (slack, j, k). O(len).
+fn heapify(heap: &mut [Pair; PAIR_CAP], len: usize) {
+    let len = len.min(PAIR_CAP);
+    let mut i = len / 2;
+    while i > 0 {
+        i -= 1;
+        sift_down(heap, i, len);
+    }
+}
+
+/// In-place heap sort of `v` ascending by the strict order `less` (no allocation, no panic
+/// path: every index is checked). O(n log n).
+fn heap_sort_by<T: Copy>(v: &mut [T], less: impl Fn(&T, &T) -> bool) {
+    fn sift<T: Copy>(v: &mut [T], mut i: usize, len: usize, less: &impl Fn(&T, &T) -> bool) {
+        loop {
+            let l = 2 * i + 1;
+            if l >= len {
+                break;
             }
-        } else {
-            let t0 = (lo_i - ai) / di;
-            let t1 = (hi_i - ai) / di;
-            let (tmin, tmax) = if t0 <= t1 { (t0, t1) } else { (t1, t0) };
-            l0 = l0.max(tmin);
-            l1 = l1.min(tmax);
-            if l0 > l1 {
-                return None;
+            let mut big = l;
+            if let (Some(a), Some(b)) = (v.get(l), v.get(l + 1)) {
+                if l + 1 < len && less(a, b) {
+                    big = l + 1;
+                }
+            }
+            match (v.get(i), v.get(big)) {
+                (Some(a), Some(b)) if less(a, b) => {
+                    let (x, y) = (*a, *b);
+                    if let Some(s) = v.get_mut(i) {
+                        *s = y;
+                    }
+                    if let Some(s) = v.get_mut(big) {
+                        *s = x;
+                    }
+                    i = big;
+                }
+                _ => break,
             }
         }
     }
-    Some((l0, l1))
+    let len = v.len();
+    let mut i = len / 2;
+    while i > 0 {
+        i -= 1;
+        sift(v, i, len, &less);
+    }
+    let mut end = len;
+    while end > 1 {
+        end -= 1;
+        if let (Some(&a), Some(&b)) = (v.first(), v.get(end)) {
+            if let Some(s) = v.get_mut(0) {
+                *s = b;
+            }
+            if let Some(s) = v.get_mut(end) {
+                *s = a;
+            }
+        }
+        sift(v, 0, end, &less);
+    }
 }
 
 /// Offers `pair` to the bounded max-heap `heap[..len]` (root = largest (slack, j, k)); returns
