@@ -261,10 +261,51 @@ pub fn omega_jk(p_c: Vec3, p_s: Vec3, p_o: Vec3, p: &UnveilParams) -> (Vec3, Vec
     (arm.cross(&u) / n2, p_cs)
 }
 
-/// One pair's term of eq. (12) before k_c: [S(p̄_cs) ω_j,k; ω_j,k]. Bounded work: O(1).
+/// One pair's term of eq. (12) before k_c: [S(p̄_cs) ω_j,k; ω_j,k]. The same decisions as
+/// [`omega_jk`] (t in the open interval, r̂ < d_a, the floor, the fallback direction), with the
+/// scalar factors of eqs. (9)–(10) folded into one: ω = (p̂ − p_s) × (p̂ − p_o) · s / (‖p̂ − p_o‖
+/// ‖p̂ − p_s‖²), s the gain of [`barrier_gain`] (what every cycle evaluates per kept pair; equal
+/// to `omega_jk`'s form up to rounding, tested). Bounded work: O(1), two sqrt and one log1p.
 #[inline]
 pub fn pair_term(p_c: Vec3, p_s: Vec3, p_o: Vec3, p: &UnveilParams) -> Vector6<f64> {
-    let (w, p_cs) = omega_jk(p_c, p_s, p_o, p);
+    let zero = Vector6::zeros();
+    let p_cs = p_s - p_c;
+    let l = p_cs.norm();
+    if !(l >= MIN_RAY && l.is_finite()) {
+        return zero;
+    }
+    let p_co = p_o - p_c;
+    let dot = p_cs.dot(&p_co);
+    let t = dot / l;
+    // Eq. (10): only the open interval.
+    if !(t > 0.0 && t < l) {
+        return zero;
+    }
+    // Eq. (7), middle case.
+    let ph = p_c + p_cs * (dot / (l * l));
+    let d = ph - p_o;
+    let dist = d.norm();
+    let r_hat = dist - p.d_o;
+    if !(r_hat < p.d_a) {
+        return zero;
+    }
+    let arm = ph - p_s;
+    let n2 = arm.dot(&arm);
+    if !(n2 > 0.0) {
+        return zero;
+    }
+    // Eq. (9), the gain s of barrier_gain as num / den.
+    let r = r_hat.max(p.barrier_floor);
+    let x = (p.d_a - r) / p.d_a;
+    let den = r * (2.0 * p.d_a - r);
+    let num = -2.0 * (p.d_a - r) * libm::log1p(-x * x);
+    // Eqs. (9)–(10): ω = arm × u / ‖arm‖², u = s (p̂ − p_o)/‖p̂ − p_o‖.
+    let c = if dist >= MIN_DIRECTION && dist.is_finite() {
+        arm.cross(&d) * (num / (den * dist))
+    } else {
+        arm.cross(&fallback_normal(p_cs)) * (num / den)
+    };
+    let w = c / n2;
     let v = p_cs.cross(&w);
     Vector6::new(v.x, v.y, v.z, w.x, w.y, w.z)
 }

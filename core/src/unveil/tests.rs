@@ -623,3 +623,106 @@ fn build_for_uses_the_camera_arm_configuration() {
         assert_eq!(b.v_cu(s.p_c).status, UnveilStatus::NotBuilt);
     });
 }
+
+/// The reference form of one pair's term, from [`omega_jk`] (eqs. 7, 9, 10 step by step).
+fn pair_term_reference(p_c: Vec3, p_s: Vec3, p_o: Vec3, p: &UnveilParams) -> Vector6<f64> {
+    let (w, p_cs) = omega_jk(p_c, p_s, p_o, p);
+    let v = p_cs.cross(&w);
+    Vector6::new(v.x, v.y, v.z, w.x, w.y, w.z)
+}
+
+#[test]
+fn folded_pair_term_equals_the_step_by_step_form() {
+    let mut rng = Rng(0xBA55_000A);
+    let p = PAPER;
+    let mut nonzero = 0;
+    for case in 0..200_000 {
+        let p_c = rng.vec(0.5);
+        let p_s = p_c + rng.unit() * rng.range(0.0, 0.7);
+        let lam = rng.range(-0.1, 1.1);
+        let near = if case % 4 == 0 { 1e-6 } else { 0.015 };
+        let p_o = p_c + (p_s - p_c) * lam + rng.unit() * rng.range(0.0, near);
+        let a = pair_term(p_c, p_s, p_o, &p);
+        let b = pair_term_reference(p_c, p_s, p_o, &p);
+        assert!(finite6(&a));
+        assert_eq!(a == Vector6::zeros(), b == Vector6::zeros(), "case {case}");
+        assert!(
+            (a - b).norm() <= 1e-12 * b.norm(),
+            "case {case}: {a:?} vs {b:?}"
+        );
+        if b != Vector6::zeros() {
+            nonzero += 1;
+        }
+    }
+    assert!(nonzero > 50_000, "{nonzero}");
+    // Degenerate: p̂ = p_o (fallback direction), pivot at the camera, obstacle at the pivot.
+    let p_c = Vec3::new(0.1, 0.2, 0.3);
+    let p_s = p_c + Vec3::new(0.0, 0.0, 0.3);
+    for p_o in [p_c + Vec3::new(0.0, 0.0, 0.15), p_c, p_s] {
+        for p_s in [p_s, p_c] {
+            let a = pair_term(p_c, p_s, p_o, &p);
+            let b = pair_term_reference(p_c, p_s, p_o, &p);
+            assert!((a - b).norm() <= 1e-12 * b.norm(), "{a:?} vs {b:?}");
+        }
+    }
+}
+
+#[test]
+fn pivot_groups_keep_exactly_the_pairs_within_the_margin() {
+    // Many pivots (several groups and sub-groups), curved and scattered stems, pivots tied
+    // along the sort axis, a non-finite pivot: the kept set is the brute-force set.
+    big_stack(|| {
+        let mut rng = Rng(0xBA55_000B);
+        let mut ix = Box::new(PairIndex::new());
+        let p = PAPER;
+        let reach = p.d_a + p.d_o;
+        for case in 0..60 {
+            let margin = [0.005, 0.02, 0.03][case % 3];
+            let n_s = [GROUP_2 + 1, GROUP_1 + 3, 300][(case / 3) % 3];
+            let n_o = (60_000 / n_s).min(1500);
+            let mut s = scene_frac(&mut rng, n_s, n_o, 0.05, 0.3);
+            match case % 4 {
+                // A curved stem.
+                0 => {
+                    let (b, a) = (s.stem[0], rng.unit());
+                    for (i, q) in s.stem.iter_mut().enumerate() {
+                        let u = i as f64 / n_s as f64;
+                        *q = b + a * (0.1 * u) + Vec3::new(0.0, 0.05 * u * u, 0.0);
+                    }
+                }
+                // Scattered pivots (wide groups).
+                1 => {
+                    for q in s.stem.iter_mut() {
+                        *q += rng.vec(0.1);
+                    }
+                }
+                // Ties: every pivot at the same coordinate along x.
+                2 => {
+                    let x = s.stem[0].x;
+                    for q in s.stem.iter_mut() {
+                        q.x = x;
+                    }
+                }
+                _ => s.stem[n_s / 2] = Vec3::new(f64::NAN, 0.0, 0.0),
+            }
+            ix.build(s.p_c, &s.stem, &s.obs, &p, margin);
+            let mut expect: Vec<(usize, usize)> = Vec::new();
+            for (j, &p_s) in s.stem.iter().enumerate() {
+                for (k, &p_o) in s.obs.iter().enumerate() {
+                    if point_segment_distance(p_o, s.p_c, p_s) <= reach + margin + SLACK_EPS {
+                        expect.push((j, k));
+                    }
+                }
+            }
+            assert!(expect.len() < PAIR_CAP, "case {case}");
+            let mut got: Vec<(usize, usize)> = ix.pairs().map(|(_, j, k)| (j, k)).collect();
+            got.sort();
+            assert_eq!(got, expect, "case {case}");
+            assert_eq!(ix.status(), BuildStatus::Complete);
+            if case % 4 != 3 {
+                let e = ix.v_cu(s.p_c + rng.unit() * (margin * 0.9));
+                assert_eq!(e.status, UnveilStatus::Exact);
+            }
+        }
+    });
+}
