@@ -68,6 +68,15 @@ pub const GROUP_1: usize = 64;
 /// span a few mm, so each pivot's exact test sees ≈ (1 + ρ/R)² times the pairs it keeps.
 pub const GROUP_2: usize = 8;
 
+/// Slack buckets of the final sort of the kept pairs (a monotone bucketing of [−(d_a + d_o),
+/// margin], then each bucket sorted by the total order): 4,096 buckets leave ≈ 10 pairs per
+/// bucket in a full 32,768-pair list, so the sort is O(P + buckets) in practice and
+/// O(P log P) at worst (a bucket of more than [`INSERTION_MAX`] pairs is heap-sorted).
+pub const SORT_BUCKETS: usize = 4096;
+
+/// Largest bucket sorted by insertion (O(b²) moves); larger ones are heap-sorted.
+const INSERTION_MAX: usize = 24;
+
 const _: () = assert!(GROUP_2 >= 1 && GROUP_1 % GROUP_2 == 0 && STEM_CAP <= u16::MAX as usize);
 
 const _: () = assert!(PAIR_CAP > 0 && PAIR_CAP <= u32::MAX as usize);
@@ -498,6 +507,9 @@ pub struct PairIndex {
     list2: [u32; FRAME_CAP],
     pairs: [Pair; PAIR_CAP],
     n_pairs: usize,
+    /// Bucket cursors and ends of the final sort (build only).
+    bucket_next: [u32; SORT_BUCKETS],
+    bucket_end: [u32; SORT_BUCKETS],
 }
 
 impl Default for PairIndex {
@@ -532,6 +544,8 @@ impl PairIndex {
             list2: [0; FRAME_CAP],
             pairs: [Pair::ZERO; PAIR_CAP],
             n_pairs: 0,
+            bucket_next: [0; SORT_BUCKETS],
+            bucket_end: [0; SORT_BUCKETS],
         }
     }
 
@@ -803,14 +817,18 @@ impl PairIndex {
             }
             g1 = e1;
         }
-        if !heaped {
-            heapify(pairs, len);
-        }
         self.candidates = candidates;
         // The largest kept slack (the heap's root) bounds what truncation may have dropped.
         let truncated = candidates > PAIR_CAP as u64;
         let max_kept = pairs.first().map(|p| p.slack).unwrap_or(0.0);
-        heap_sort(pairs, len);
+        let range = (-reach, self.margin + 2.0 * SLACK_EPS);
+        sort_pairs(
+            pairs,
+            len,
+            range,
+            &mut self.bucket_next,
+            &mut self.bucket_end,
+        );
         self.n_pairs = len;
         if truncated {
             // Every dropped pair has slack ≥ max_kept, hence contributes nothing while
@@ -1102,14 +1120,107 @@ fn sift_down(heap: &mut [Pair; PAIR_CAP], mut i: usize, len: usize) {
     }
 }
 
-/// In-place heap sort of the max-heap `heap[..len]` into ascending (slack, j, k). O(P log P).
-fn heap_sort(heap: &mut [Pair; PAIR_CAP], len: usize) {
+/// Sorts `pairs[..len]` ascending by (slack, j, k) in place: a monotone bucketing of the
+/// slacks over `range` (an in-place cycle permutation into buckets, so every inversion left is
+/// inside a bucket), then each bucket by insertion (≤ [`INSERTION_MAX`] pairs) or heap sort.
+/// Bounded work: O(len + SORT_BUCKETS) + Σ_b min(b², b log b) ≤ O(len log len).
+fn sort_pairs(
+    pairs: &mut [Pair; PAIR_CAP],
+    len: usize,
+    range: (f64, f64),
+    next: &mut [u32; SORT_BUCKETS],
+    end: &mut [u32; SORT_BUCKETS],
+) {
     let len = len.min(PAIR_CAP);
-    let mut end = len;
-    while end > 1 {
-        end -= 1;
-        heap.swap(0, end);
-        sift_down(heap, 0, end);
+    let (lo, hi) = range;
+    let width = hi - lo;
+    let scale = if width > 0.0 && width.is_finite() {
+        SORT_BUCKETS as f64 / width
+    } else {
+        0.0
+    };
+    // Float → int casts saturate (NaN → 0): a monotone map into 0..SORT_BUCKETS.
+    let bucket = |p: &Pair| (((p.slack - lo) * scale) as usize).min(SORT_BUCKETS - 1);
+    for c in end.iter_mut() {
+        *c = 0;
+    }
+    for p in pairs.iter().take(len) {
+        if let Some(c) = end.get_mut(bucket(p)) {
+            *c += 1;
+        }
+    }
+    let mut acc = 0u32;
+    for (n, e) in next.iter_mut().zip(end.iter_mut()) {
+        *n = acc;
+        acc += *e;
+        *e = acc;
+    }
+    for b in 0..SORT_BUCKETS {
+        let stop = end.get(b).copied().unwrap_or(0) as usize;
+        loop {
+            let at = next.get(b).copied().unwrap_or(u32::MAX) as usize;
+            if at >= stop {
+                break;
+            }
+            let Some(&x) = pairs.get(at) else {
+                break;
+            };
+            let bx = bucket(&x);
+            if bx == b {
+                if let Some(n) = next.get_mut(b) {
+                    *n += 1;
+                }
+            } else {
+                // Move x to its bucket's cursor; what was there comes here (bx > b: only
+                // unfilled buckets have elements out of place).
+                let Some(n) = next.get_mut(bx) else {
+                    break;
+                };
+                let to = *n as usize;
+                *n += 1;
+                let Some(&y) = pairs.get(to) else {
+                    break;
+                };
+                if let Some(s) = pairs.get_mut(to) {
+                    *s = x;
+                }
+                if let Some(s) = pairs.get_mut(at) {
+                    *s = y;
+                }
+            }
+        }
+    }
+    let mut from = 0usize;
+    for &e in end.iter() {
+        let to = (e as usize).min(len);
+        if let Some(seg) = pairs.get_mut(from..to) {
+            if seg.len() <= INSERTION_MAX {
+                insertion_sort(seg);
+            } else {
+                heap_sort_by(seg, |a, b| a.less(b));
+            }
+        }
+        from = to;
+    }
+}
+
+fn insertion_sort(v: &mut [Pair]) {
+    for i in 1..v.len() {
+        let mut k = i;
+        while k > 0 {
+            match (v.get(k - 1), v.get(k)) {
+                (Some(&a), Some(&b)) if b.less(&a) => {
+                    if let Some(s) = v.get_mut(k - 1) {
+                        *s = b;
+                    }
+                    if let Some(s) = v.get_mut(k) {
+                        *s = a;
+                    }
+                    k -= 1;
+                }
+                _ => break,
+            }
+        }
     }
 }
 

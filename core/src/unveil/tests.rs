@@ -726,3 +726,44 @@ fn pivot_groups_keep_exactly_the_pairs_within_the_margin() {
         }
     });
 }
+
+#[test]
+fn bucket_sort_of_pairs_equals_a_total_order_sort() {
+    big_stack(|| {
+        let mut rng = Rng(0xBA55_000C);
+        let mut pairs = Box::new([Pair::ZERO; PAIR_CAP]);
+        let mut next = Box::new([0u32; SORT_BUCKETS]);
+        let mut end = Box::new([0u32; SORT_BUCKETS]);
+        let range = (-0.011, 0.02 + 2.0 * SLACK_EPS);
+        for case in 0..40 {
+            let len = match case % 4 {
+                0 => PAIR_CAP,
+                1 => (rng.next_u64() % 100) as usize,
+                _ => (rng.next_u64() % PAIR_CAP as u64) as usize,
+            };
+            // Spread slacks, heavy ties (one value: a bucket far above INSERTION_MAX), the
+            // range's ends.
+            let mut v: Vec<Pair> = (0..len)
+                .map(|_| Pair {
+                    slack: match case % 3 {
+                        0 => rng.range(range.0, range.1),
+                        1 => 0.001 * (rng.next_u64() % 3) as f64,
+                        _ => [range.0, range.1, 0.0][(rng.next_u64() % 3) as usize],
+                    },
+                    j: (rng.next_u64() % 50) as u32,
+                    k: (rng.next_u64() % 5000) as u32,
+                })
+                .collect();
+            for (d, s) in pairs.iter_mut().zip(&v) {
+                *d = *s;
+            }
+            sort_pairs(&mut pairs, len, range, &mut next, &mut end);
+            v.sort_by(|a, b| {
+                a.slack
+                    .total_cmp(&b.slack)
+                    .then((a.j, a.k).cmp(&(b.j, b.k)))
+            });
+            assert_eq!(&pairs[..len], &v[..], "case {case}");
+        }
+    });
+}

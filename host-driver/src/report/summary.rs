@@ -49,6 +49,9 @@ pub struct Summary {
     pub min_cell_clearance_m: Option<f64>,
     /// Cycles in which the clearance damper changed the commands.
     pub clearance_damped_cycles: u64,
+    /// Control cycles whose unveiling term was not exact (pair index out of margin, truncated
+    /// or not built), as the controller counts them.
+    pub unveil_inexact_cycles: u32,
     pub sim_time_s: f64,
     pub wall_time_s: f64,
     /// sim_time_s / wall_time_s.

@@ -85,6 +85,7 @@ impl Brain for CoreBrain {
                 )
             },
             clearance_damped: tel.clearance.damped,
+            unveil_inexact_cycles: tel.unveil_inexact_cycles,
         }
     }
 

@@ -65,6 +65,8 @@ pub struct BrainStep {
     pub clearance_pair: String,
     /// The clearance damper changed the commands this cycle.
     pub clearance_damped: bool,
+    /// Cycles so far whose unveiling term was not exact (the controller's count).
+    pub unveil_inexact_cycles: u32,
 }
 
 /// The stem model and free space of one frame, for Fig. 2 (all in {0}).
@@ -527,6 +529,7 @@ pub fn run(
         min_arm_clearance_pair: min_arm.map(|(_, p)| p),
         min_cell_clearance_m: min_cell,
         clearance_damped_cycles: damped_cycles,
+        unveil_inexact_cycles: last_step.unveil_inexact_cycles,
         sim_time_s: sim_time,
         wall_time_s: wall_s,
         speed_vs_real_time: if wall_s > 0.0 { sim_time / wall_s } else { 0.0 },
