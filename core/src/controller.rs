@@ -234,8 +234,9 @@ impl Controller {
     /// newer than the previous one is ignored (`Stale`).
     ///
     /// Bounded work: O(n_W) for the perception passes plus the free-space search (see
-    /// [`perception::perceive`]) and O(n_S · cells walked + pairs · log pairs) for the pair index,
-    /// all within the capacities `FRAME_CAP`, `STEM_CAP` and the pair capacity.
+    /// [`perception::perceive`]) and, for the pair index, the grouped culling tests and the pair
+    /// sort of [`PairIndex::build`] (≤ n_O (1 + n_S/G₁) + (n_S/G₂) n₁ + n_S n₂ distance tests and
+    /// O(P log P)), all within the capacities `FRAME_CAP`, `STEM_CAP` and the pair capacity.
     pub fn ingest_frame(&mut self, frame: &Frame, t: f64) -> IngestReport {
         if matches!(self.phase, Phase::Fault | Phase::PreCut) {
             return IngestReport::Ignored;

@@ -47,15 +47,17 @@ pub const MIN_DIRECTION: f64 = 1e-12;
 /// whose terms are zero changes nothing.
 pub const SLACK_EPS: f64 = 1e-9;
 
-/// Capacity of the pair list of [`PairIndex`]. On seeded lab-like frames (≈ 190 pivots ×
-/// 3,600 obstacles) a margin of 20 mm (the default `unveil_margin`) keeps about 3,000–28,000
-/// pairs and 5 mm about 350–1,400 (architecture.md). The capacity is also the per-cycle bound
-/// (one pair term, ≈ 60 flops with a sqrt and a log1p, per kept pair): 32,768 covers the largest
-/// lab figure at the default margin and keeps the worst cycle near 1 ms even on a loaded core
-/// (measured: a full 65,536-pair list took ≈ 10 ms mean on this shared, 5×-oversubscribed
-/// 2-core machine, i.e. ≈ 2 ms unloaded — too close to the 2 ms period). A frame with more
-/// candidates keeps the smallest-slack ones and reports [`BuildStatus::Truncated`].
-pub const PAIR_CAP: usize = 32_768;
+/// Capacity of the pair list of [`PairIndex`], set by the `step` budget: it is the per-cycle
+/// bound (one pair term, two sqrt and a log1p, ≈ 300 instructions, per evaluated pair), and
+/// 8,192 terms are ≈ 2.5M instructions, ≈ 0.3 ms on this machine — within the 500 µs WCET
+/// target (a quarter of the 2 ms period) where 32,768 took ≈ 2 ms. On seeded lab-like frames
+/// (≈ 190 pivots × 3,600 obstacles) a 5 mm margin keeps 2,500–4,500 pairs (all of them) and the
+/// default 20 mm 9,500–12,400 candidates, truncated to the 8,192 smallest slacks: still exact
+/// while the camera stays within 9–16 mm of its capture position (tested); on the simulated
+/// mock-up the count of non-exact unveiling cycles is the same as with 32,768 (17 of 14,485).
+/// A frame with more candidates keeps the smallest-slack ones (ties by pivot then obstacle
+/// index) and reports [`BuildStatus::Truncated`] with the radius it stays exact in.
+pub const PAIR_CAP: usize = 8_192;
 
 /// Pivots per group of the first culling level of [`PairIndex::build`] (pivots sorted along the
 /// stem's longest extent): each group culls the frame's candidates once against its central
@@ -436,7 +438,7 @@ impl UnveilStatus {
     }
 }
 
-/// One kept pair: its slack at capture [m] and its pivot / obstacle (grid order) indices.
+/// One kept pair: its slack at capture [m] and its pivot / obstacle (index into the kept obstacles, slice order) indices.
 #[derive(Clone, Copy, Debug, PartialEq)]
 struct Pair {
     slack: f64,
@@ -476,12 +478,13 @@ pub struct UnveilEval {
 /// so that step is cheap").
 ///
 /// Built at ingest from the camera position at capture, the stem points (pivots) and every
-/// non-stem point (obstacles): a uniform grid over the obstacles (counting sort into cells), a
-/// walk of each camera → pivot segment through it, and the pairs whose point–segment distance is
-/// ≤ d_a + d_o + margin, sorted by slack = distance − (d_a + d_o). Each cycle then sums only the
-/// prefix with slack ≤ ‖p_c(t) − p_c(capture)‖.
+/// non-stem point (obstacles): the pivots sorted along the stem and grouped, the obstacles culled
+/// exactly in three levels (whole stem, groups of [`GROUP_1`], sub-groups of [`GROUP_2`]: the
+/// ones within R + ρ of the level's central segment, R = d_a + d_o + margin), then the pairs
+/// whose point–segment distance is ≤ R, sorted by slack = distance − (d_a + d_o). Each cycle
+/// then sums only the prefix with slack ≤ ‖p_c(t) − p_c(capture)‖.
 ///
-/// Memory ≈ 2.7 MB, all inline and owned by the caller: box it once on a host (or put it in a
+/// Memory ≈ 2.2 MB, all inline and owned by the caller: box it once on a host (or put it in a
 /// `static`); never build one on a small stack.
 pub struct PairIndex {
     status: BuildStatus,
@@ -551,7 +554,7 @@ impl PairIndex {
 
     /// Makes `self` evaluate exactly as `src` does ([`PairIndex::v_cu`] bit-identical), copying
     /// only the used prefixes (pivots, obstacles, kept pairs), not the whole capacity: how a
-    /// host hands an index built on another thread to the control thread cheaply. The grid's
+    /// host hands an index built on another thread to the control thread cheaply. The
     /// build-only buffers are not copied.
     ///
     /// Bounded work: O(n_S + n_O + pairs) copies (≤ the capacities; ~100 KB for a lab frame).
@@ -598,11 +601,15 @@ impl PairIndex {
     /// taken as 0, i.e. exact only at p_c0). The parameters are stored and used by
     /// [`PairIndex::v_cu`].
     ///
-    /// Bounded work: O(n_O) for the grid (two passes of a counting sort, plus O(GRID_CELLS) to
-    /// clear it), then per pivot ≤ 4·GRID_AXIS samples × 27 cells, each obstacle tested at most
-    /// once per pivot (cell stamps), each kept pair O(log PAIR_CAP) in a bounded max-heap; finally
-    /// an O(P log P) heap sort. Worst case (every obstacle near every ray) is
-    /// O(n_S · n_O · log PAIR_CAP); a lab frame tests a few hundred thousand pairs.
+    /// Bounded work, with G₁ = [`GROUP_1`], G₂ = [`GROUP_2`], n_S' ≤ n_S the finite pivots:
+    /// O(n_S log n_S) to sort the pivots along the stem; n_O squared-distance tests against the
+    /// whole stem's central segment (level 0, leaving n_O' obstacles); ⌈n_S'/G₁⌉ · n_O' tests
+    /// (level 1, leaving n₁ per group); ⌈n_S'/G₂⌉ · n₁ tests (level 2, leaving n₂ per
+    /// sub-group); n_S' · n₂ exact point–segment distances; each of the C candidates O(1) while
+    /// the list has room, then O(log PAIR_CAP) in a max-heap; finally an O(P + SORT_BUCKETS)
+    /// bucket sort with per-bucket insertion (≤ 24) or heap sort (≤ O(P log P)). Worst case
+    /// (every obstacle near every ray): n_O (1 + n_S/G₁ + n_S/G₂ + n_S) tests and
+    /// O(n_S · n_O · log PAIR_CAP); a lab frame tests ≈ 10⁵ pairs.
     pub fn build(
         &mut self,
         p_c0: Vec3,

@@ -309,11 +309,23 @@ fn culled_unveiling_equals_brute_force_on_lab_sized_frames() {
             for case in 0..3 {
                 let s = scene_frac(&mut rng, 191, 3594, 0.05, 0.02);
                 let st = ix.build(s.p_c, &s.stem, &s.obs, &p, margin);
-                std::eprintln!("margin {margin}: {} pairs of {}", ix.len(), 191 * 3594);
-                assert_eq!(st, BuildStatus::Complete);
-                assert!(ix.len() < PAIR_CAP);
+                std::eprintln!(
+                    "margin {margin}: {} pairs of {} ({} candidates, exact within {} m)",
+                    ix.len(),
+                    191 * 3594,
+                    ix.candidates(),
+                    ix.exact_radius()
+                );
+                // 5 mm fits the pair capacity; 20 mm may be truncated (then exact within
+                // the reported radius, which must still cover a few mm).
+                let radius = match st {
+                    BuildStatus::Complete => margin,
+                    BuildStatus::Truncated if margin > 0.005 => ix.exact_radius(),
+                    other => panic!("margin {margin}: {other:?}"),
+                };
+                assert!(radius > 0.002, "{radius}");
                 for m in 0..3 {
-                    let p_c = s.p_c + rng.unit() * (margin * m as f64 / 2.0 * (1.0 - 1e-9));
+                    let p_c = s.p_c + rng.unit() * (radius * m as f64 / 2.0 * (1.0 - 1e-9));
                     let e = ix.v_cu(p_c);
                     let b = v_cu_brute(p_c, &s.stem, &s.obs, &p);
                     let scale = abs_scale(p_c, &s, &p);
@@ -372,12 +384,13 @@ fn truncation_keeps_the_smallest_slack_pairs_and_says_so() {
         let stem: Vec<Vec3> = (0..400)
             .map(|_| Vec3::new(0.0, 0.0, 0.5) + rng.vec(0.002))
             .collect();
-        // Radial offsets up to 30 mm: about 1/7 of the pairs have negative slack, so the
-        // PAIR_CAP smallest include every pair that contributes at the capture position.
+        // Radial offsets up to 60 mm: about 1/30 of the pairs have negative slack, so the
+        // PAIR_CAP smallest include every pair that contributes at the capture position,
+        // while about a quarter (≈ 40,000) are candidates.
         let obs: Vec<Vec3> = (0..400)
             .map(|_| {
                 let a = rng.range(0.0, core::f64::consts::TAU);
-                let rad = 0.03 * libm::sqrt(rng.f());
+                let rad = 0.06 * libm::sqrt(rng.f());
                 Vec3::new(rad * libm::cos(a), rad * libm::sin(a), rng.range(0.1, 0.4))
             })
             .collect();
@@ -679,7 +692,7 @@ fn pivot_groups_keep_exactly_the_pairs_within_the_margin() {
         for case in 0..60 {
             let margin = [0.005, 0.02, 0.03][case % 3];
             let n_s = [GROUP_2 + 1, GROUP_1 + 3, 300][(case / 3) % 3];
-            let n_o = (60_000 / n_s).min(1500);
+            let n_o = (15_000 / n_s).min(1500);
             let mut s = scene_frac(&mut rng, n_s, n_o, 0.05, 0.3);
             match case % 4 {
                 // A curved stem.
