@@ -703,7 +703,13 @@ impl PairIndex {
         };
         {
             let stem_buf = &self.stem;
-            let key = |j: u16| stem_buf.get(j as usize).map_or(0.0, |p| p[axis]);
+            let key = |j: u16| {
+                stem_buf.get(j as usize).map_or(0.0, |p| match axis {
+                    0 => p.x,
+                    1 => p.y,
+                    _ => p.z,
+                })
+            };
             let n = n_fin.min(STEM_CAP);
             if let Some(order) = self.order.get_mut(..n) {
                 heap_sort_by(order, |a, b| match key(*a).total_cmp(&key(*b)) {
