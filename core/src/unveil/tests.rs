@@ -309,11 +309,23 @@ fn culled_unveiling_equals_brute_force_on_lab_sized_frames() {
             for case in 0..3 {
                 let s = scene_frac(&mut rng, 191, 3594, 0.05, 0.02);
                 let st = ix.build(s.p_c, &s.stem, &s.obs, &p, margin);
-                std::eprintln!("margin {margin}: {} pairs of {}", ix.len(), 191 * 3594);
-                assert_eq!(st, BuildStatus::Complete);
-                assert!(ix.len() < PAIR_CAP);
+                std::eprintln!(
+                    "margin {margin}: {} pairs of {} ({} candidates, exact within {} m)",
+                    ix.len(),
+                    191 * 3594,
+                    ix.candidates(),
+                    ix.exact_radius()
+                );
+                // 5 mm fits the pair capacity; 20 mm may be truncated (then exact within
+                // the reported radius, which must still cover a few mm).
+                let radius = match st {
+                    BuildStatus::Complete => margin,
+                    BuildStatus::Truncated if margin > 0.005 => ix.exact_radius(),
+                    other => panic!("margin {margin}: {other:?}"),
+                };
+                assert!(radius > 0.002, "{radius}");
                 for m in 0..3 {
-                    let p_c = s.p_c + rng.unit() * (margin * m as f64 / 2.0 * (1.0 - 1e-9));
+                    let p_c = s.p_c + rng.unit() * (radius * m as f64 / 2.0 * (1.0 - 1e-9));
                     let e = ix.v_cu(p_c);
                     let b = v_cu_brute(p_c, &s.stem, &s.obs, &p);
                     let scale = abs_scale(p_c, &s, &p);
@@ -372,12 +384,13 @@ fn truncation_keeps_the_smallest_slack_pairs_and_says_so() {
         let stem: Vec<Vec3> = (0..400)
             .map(|_| Vec3::new(0.0, 0.0, 0.5) + rng.vec(0.002))
             .collect();
-        // Radial offsets up to 30 mm: about 1/7 of the pairs have negative slack, so the
-        // PAIR_CAP smallest include every pair that contributes at the capture position.
+        // Radial offsets up to 60 mm: about 1/30 of the pairs have negative slack, so the
+        // PAIR_CAP smallest include every pair that contributes at the capture position,
+        // while about a quarter (≈ 40,000) are candidates.
         let obs: Vec<Vec3> = (0..400)
             .map(|_| {
                 let a = rng.range(0.0, core::f64::consts::TAU);
-                let rad = 0.03 * libm::sqrt(rng.f());
+                let rad = 0.06 * libm::sqrt(rng.f());
                 Vec3::new(rad * libm::cos(a), rad * libm::sin(a), rng.range(0.1, 0.4))
             })
             .collect();
@@ -621,5 +634,149 @@ fn build_for_uses_the_camera_arm_configuration() {
             BuildStatus::BadInput
         );
         assert_eq!(b.v_cu(s.p_c).status, UnveilStatus::NotBuilt);
+    });
+}
+
+/// The reference form of one pair's term, from [`omega_jk`] (eqs. 7, 9, 10 step by step).
+fn pair_term_reference(p_c: Vec3, p_s: Vec3, p_o: Vec3, p: &UnveilParams) -> Vector6<f64> {
+    let (w, p_cs) = omega_jk(p_c, p_s, p_o, p);
+    let v = p_cs.cross(&w);
+    Vector6::new(v.x, v.y, v.z, w.x, w.y, w.z)
+}
+
+#[test]
+fn folded_pair_term_equals_the_step_by_step_form() {
+    let mut rng = Rng(0xBA55_000A);
+    let p = PAPER;
+    let mut nonzero = 0;
+    for case in 0..200_000 {
+        let p_c = rng.vec(0.5);
+        let p_s = p_c + rng.unit() * rng.range(0.0, 0.7);
+        let lam = rng.range(-0.1, 1.1);
+        let near = if case % 4 == 0 { 1e-6 } else { 0.015 };
+        let p_o = p_c + (p_s - p_c) * lam + rng.unit() * rng.range(0.0, near);
+        let a = pair_term(p_c, p_s, p_o, &p);
+        let b = pair_term_reference(p_c, p_s, p_o, &p);
+        assert!(finite6(&a));
+        assert_eq!(a == Vector6::zeros(), b == Vector6::zeros(), "case {case}");
+        assert!(
+            (a - b).norm() <= 1e-12 * b.norm(),
+            "case {case}: {a:?} vs {b:?}"
+        );
+        if b != Vector6::zeros() {
+            nonzero += 1;
+        }
+    }
+    assert!(nonzero > 50_000, "{nonzero}");
+    // Degenerate: p̂ = p_o (fallback direction), pivot at the camera, obstacle at the pivot.
+    let p_c = Vec3::new(0.1, 0.2, 0.3);
+    let p_s = p_c + Vec3::new(0.0, 0.0, 0.3);
+    for p_o in [p_c + Vec3::new(0.0, 0.0, 0.15), p_c, p_s] {
+        for p_s in [p_s, p_c] {
+            let a = pair_term(p_c, p_s, p_o, &p);
+            let b = pair_term_reference(p_c, p_s, p_o, &p);
+            assert!((a - b).norm() <= 1e-12 * b.norm(), "{a:?} vs {b:?}");
+        }
+    }
+}
+
+#[test]
+fn pivot_groups_keep_exactly_the_pairs_within_the_margin() {
+    // Many pivots (several groups and sub-groups), curved and scattered stems, pivots tied
+    // along the sort axis, a non-finite pivot: the kept set is the brute-force set.
+    big_stack(|| {
+        let mut rng = Rng(0xBA55_000B);
+        let mut ix = Box::new(PairIndex::new());
+        let p = PAPER;
+        let reach = p.d_a + p.d_o;
+        for case in 0..60 {
+            let margin = [0.005, 0.02, 0.03][case % 3];
+            let n_s = [GROUP_2 + 1, GROUP_1 + 3, 300][(case / 3) % 3];
+            let n_o = (15_000 / n_s).min(1500);
+            let mut s = scene_frac(&mut rng, n_s, n_o, 0.05, 0.3);
+            match case % 4 {
+                // A curved stem.
+                0 => {
+                    let (b, a) = (s.stem[0], rng.unit());
+                    for (i, q) in s.stem.iter_mut().enumerate() {
+                        let u = i as f64 / n_s as f64;
+                        *q = b + a * (0.1 * u) + Vec3::new(0.0, 0.05 * u * u, 0.0);
+                    }
+                }
+                // Scattered pivots (wide groups).
+                1 => {
+                    for q in s.stem.iter_mut() {
+                        *q += rng.vec(0.1);
+                    }
+                }
+                // Ties: every pivot at the same coordinate along x.
+                2 => {
+                    let x = s.stem[0].x;
+                    for q in s.stem.iter_mut() {
+                        q.x = x;
+                    }
+                }
+                _ => s.stem[n_s / 2] = Vec3::new(f64::NAN, 0.0, 0.0),
+            }
+            ix.build(s.p_c, &s.stem, &s.obs, &p, margin);
+            let mut expect: Vec<(usize, usize)> = Vec::new();
+            for (j, &p_s) in s.stem.iter().enumerate() {
+                for (k, &p_o) in s.obs.iter().enumerate() {
+                    if point_segment_distance(p_o, s.p_c, p_s) <= reach + margin + SLACK_EPS {
+                        expect.push((j, k));
+                    }
+                }
+            }
+            assert!(expect.len() < PAIR_CAP, "case {case}");
+            let mut got: Vec<(usize, usize)> = ix.pairs().map(|(_, j, k)| (j, k)).collect();
+            got.sort();
+            assert_eq!(got, expect, "case {case}");
+            assert_eq!(ix.status(), BuildStatus::Complete);
+            if case % 4 != 3 {
+                let e = ix.v_cu(s.p_c + rng.unit() * (margin * 0.9));
+                assert_eq!(e.status, UnveilStatus::Exact);
+            }
+        }
+    });
+}
+
+#[test]
+fn bucket_sort_of_pairs_equals_a_total_order_sort() {
+    big_stack(|| {
+        let mut rng = Rng(0xBA55_000C);
+        let mut pairs = Box::new([Pair::ZERO; PAIR_CAP]);
+        let mut next = Box::new([0u32; SORT_BUCKETS]);
+        let mut end = Box::new([0u32; SORT_BUCKETS]);
+        let range = (-0.011, 0.02 + 2.0 * SLACK_EPS);
+        for case in 0..40 {
+            let len = match case % 4 {
+                0 => PAIR_CAP,
+                1 => (rng.next_u64() % 100) as usize,
+                _ => (rng.next_u64() % PAIR_CAP as u64) as usize,
+            };
+            // Spread slacks, heavy ties (one value: a bucket far above INSERTION_MAX), the
+            // range's ends.
+            let mut v: Vec<Pair> = (0..len)
+                .map(|_| Pair {
+                    slack: match case % 3 {
+                        0 => rng.range(range.0, range.1),
+                        1 => 0.001 * (rng.next_u64() % 3) as f64,
+                        _ => [range.0, range.1, 0.0][(rng.next_u64() % 3) as usize],
+                    },
+                    j: (rng.next_u64() % 50) as u32,
+                    k: (rng.next_u64() % 5000) as u32,
+                })
+                .collect();
+            for (d, s) in pairs.iter_mut().zip(&v) {
+                *d = *s;
+            }
+            sort_pairs(&mut pairs, len, range, &mut next, &mut end);
+            v.sort_by(|a, b| {
+                a.slack
+                    .total_cmp(&b.slack)
+                    .then((a.j, a.k).cmp(&(b.j, b.k)))
+            });
+            assert_eq!(&pairs[..len], &v[..], "case {case}");
+        }
     });
 }

@@ -76,6 +76,7 @@ impl CoreBrain {
                 )
             },
             clearance_damped: tel.clearance.damped,
+            unveil_inexact_cycles: tel.unveil_inexact_cycles,
         }
     }
 }
