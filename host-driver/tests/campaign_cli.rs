@@ -1,7 +1,9 @@
-//! `precut campaign` as a user runs it: an interrupted run (SIGINT) resumed to completion with
-//! no task lost or run twice, a crash recorded, malformed input named by its line. Tasks use
-//! the test-only fake runner (the executor is under test here; `tests/interop/run_ray_campaign.sh`
-//! compares it with Ray). Every child has a hard time limit.
+//! `precut campaign` as a user runs it: a small plan on the real simulator (2 s of simulated
+//! time per task, every perturbation factor) gives byte-identical results with `--jobs 1`,
+//! `--jobs 2` interrupted by SIGINT and resumed, and two shards; an interrupted run resumed to
+//! completion with no task lost or run twice (counted exactly with the test-only fake runner);
+//! a crash recorded; malformed input named by its line. `tests/interop/run_ray_campaign.sh`
+//! compares the same plan with Ray. Every child has a hard time limit.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -20,6 +22,31 @@ const PERTURB: &str = r#"{
     "hand_eye_translation_m": [0.005, 0.02],
     "tear_force_scale": [0.25, 0.5],
     "command_latency_extra_cycles": [1, 5]
+  }
+}"#;
+
+/// Every factor at one level that acts within 2 s of simulated time where it can, on the
+/// mock-up; 4 nominal seeds on two scenes and 2 joint samples each: 24 tasks of 2 s.
+const PERTURB_REAL: &str = r#"{
+  "scenes": ["mockup-vine", "open-stem"],
+  "seeds": 4,
+  "sweep_seeds": 1,
+  "sweep_scenes": ["mockup-vine"],
+  "duration_s": 2.0,
+  "joint": { "samples": 2, "seed": 11 },
+  "factors": {
+    "depth_noise_scale": [10],
+    "capture_latency_extra_s": [0.1],
+    "dropped_frame_rate": [0.5],
+    "joint_noise_extra_rad": [0.003],
+    "hand_eye_translation_m": [0.02],
+    "hand_eye_rotation_rad": [0.05],
+    "arm_base_offset_m": [0.02],
+    "force_bias_n": [1.0],
+    "force_noise_extra_n": [0.5],
+    "stem_stiffness_scale": [2],
+    "tear_force_scale": [0.5],
+    "command_latency_extra_cycles": [5]
   }
 }"#;
 
@@ -63,8 +90,12 @@ fn precut(args: &[&str]) -> Output {
 }
 
 fn make_plan(dir: &Path) -> (PathBuf, usize) {
+    make_plan_of(dir, PERTURB)
+}
+
+fn make_plan_of(dir: &Path, perturb_json: &str) -> (PathBuf, usize) {
     let perturb = dir.join("perturb.json");
-    std::fs::write(&perturb, PERTURB).unwrap();
+    std::fs::write(&perturb, perturb_json).unwrap();
     let plan = dir.join("plan.jsonl");
     let out = precut(&[
         "campaign",
@@ -93,6 +124,113 @@ fn results(dir: &Path) -> BTreeMap<String, Vec<u8>> {
             .collect()
         })
         .unwrap_or_default()
+}
+
+fn run_args<'a>(plan: &'a str, out: &'a str, more: &[&'a str]) -> Vec<&'a str> {
+    let mut v = vec!["campaign", "run", "--plan", plan, "--out", out];
+    v.extend_from_slice(more);
+    v
+}
+
+/// Sends SIGINT to `child` once `dir` holds `k` results, then waits for it.
+fn interrupt_after(child: Child, dir: &Path, k: usize) -> Output {
+    let start = Instant::now();
+    while results(dir).len() < k && start.elapsed() < Duration::from_secs(300) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let kill = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(kill.success());
+    wait_limited(child, Duration::from_secs(120))
+}
+
+#[test]
+fn real_simulator_results_are_identical_with_jobs_1_jobs_2_interrupted_and_two_shards() {
+    let d = tmp("real");
+    let (plan, n) = make_plan_of(&d, PERTURB_REAL);
+    assert_eq!(n, 24);
+    let plan_s = plan.to_str().unwrap();
+    let dirs: Vec<PathBuf> = ["j1", "j2", "sh"].iter().map(|x| d.join(x)).collect();
+    let ds: Vec<&str> = dirs.iter().map(|x| x.to_str().unwrap()).collect();
+    let long = Duration::from_secs(600);
+    let spawn = |args: &[&str]| {
+        Command::new(BIN)
+            .args(args)
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let j1 = wait_limited(spawn(&run_args(plan_s, ds[0], &["--jobs", "1"])), long);
+    assert!(j1.status.success(), "{j1:?}");
+    let reference = results(&dirs[0]);
+    assert_eq!(reference.len(), n);
+    // --jobs 2, interrupted by SIGINT once 6 results are in, then the same command again.
+    let j2_args = run_args(plan_s, ds[1], &["--jobs", "2"]);
+    let first = interrupt_after(spawn(&j2_args), &dirs[1], 6);
+    assert_eq!(first.status.code(), Some(130), "{first:?}");
+    let done_first = results(&dirs[1]);
+    assert!(done_first.len() >= 6 && done_first.len() < n);
+    let second = wait_limited(spawn(&j2_args), long);
+    assert!(second.status.success(), "{second:?}");
+    let stats: serde_json::Value = serde_json::from_slice(&second.stdout).unwrap();
+    assert_eq!(
+        stats["already_done"].as_u64(),
+        Some(done_first.len() as u64)
+    );
+    assert_eq!(stats["ran"].as_u64(), Some((n - done_first.len()) as u64));
+    assert_eq!(
+        results(&dirs[1]),
+        reference,
+        "--jobs 2 (interrupted) vs --jobs 1"
+    );
+    for i in 0..2 {
+        let shard = format!("{i}/2");
+        let r = wait_limited(
+            spawn(&run_args(
+                plan_s,
+                ds[2],
+                &["--jobs", "1", "--shard", &shard],
+            )),
+            long,
+        );
+        assert!(r.status.success(), "{r:?}");
+    }
+    assert_eq!(results(&dirs[2]), reference, "two shards vs --jobs 1");
+    // What the results hold: the simulator's summary without wall-clock fields, and every
+    // factor that can act within 2 s changes the run of seed 1 on the mock-up.
+    let parsed: Vec<serde_json::Value> = reference
+        .values()
+        .map(|b| serde_json::from_slice(b).unwrap())
+        .collect();
+    let nominal = parsed
+        .iter()
+        .find(|r| r["scene"] == "mockup-vine" && r["factor"] == "nominal" && r["seed"] == 1)
+        .unwrap();
+    for r in &parsed {
+        assert_eq!(r["crashed"], false, "{r}");
+        assert_eq!(r["duration_s"], 2.0);
+        let s = &r["summary"];
+        assert!(s.get("wall_time_s").is_none() && s.get("speed_vs_real_time").is_none());
+        // The cap holds: no task simulates more than 2 s.
+        assert!(s["sim_time_s"].as_f64().unwrap() <= 2.0 + 1e-9, "{r}");
+        assert_eq!(r["reached_precut"], false, "{r}");
+    }
+    for f in [
+        "depth_noise_scale",
+        "capture_latency_extra_s",
+        "dropped_frame_rate",
+        "joint_noise_extra_rad",
+        "hand_eye_translation_m",
+        "hand_eye_rotation_rad",
+        "command_latency_extra_cycles",
+    ] {
+        let r = parsed.iter().find(|r| r["factor"] == f).unwrap();
+        assert_ne!(r["summary"], nominal["summary"], "{f} changed nothing");
+    }
+    let _ = std::fs::remove_dir_all(d);
 }
 
 #[test]

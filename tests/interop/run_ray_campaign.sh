@@ -1,13 +1,14 @@
 #!/usr/bin/env bash
-# Executor equivalence: one small campaign plan (44 tasks, two of them crashing: one aborts,
-# one prints garbage) run with `precut campaign run --jobs 1`, `--jobs 2`, as two shards, and
+# Executor equivalence on the real simulator: one small campaign plan (24 tasks of 2 s of
+# simulated time, every perturbation factor, plus one task whose scene does not exist and which
+# therefore crashes) run with `precut campaign run --jobs 1`, `--jobs 2`, as two shards, and
 # with tools/campaign_ray.py on a local 2-CPU Ray cluster (no dashboard, loopback); asserts that
-# the result files are identical byte for byte. Tasks use the test-only fake runner (the
-# executors are under test, not the simulator). Every process has a hard time limit and is
-# ended by PID.
+# the result files are identical byte for byte, the crash recorded with the same reason. Every
+# process has a hard time limit and is ended by PID.
 #
 # Usage: tests/interop/run_ray_campaign.sh [PRECUT_BINARY]
-#   PRECUT_BINARY  default: target/debug/precut (built by `cargo build -p precut-host`)
+#   PRECUT_BINARY  default: target/debug/precut (built by `cargo build -p precut-host`); a
+#                  release binary is ~3x faster
 # Environment:
 #   RAY_VENV   virtual environment to create/use (default: /tmp/precut-venv-ray)
 #   PYTHON     interpreter for the venv (default: python3.11, else python3)
@@ -37,27 +38,43 @@ cleanup() {
 }
 trap cleanup EXIT
 
+# The plan of host-driver/tests/campaign_cli.rs (PERTURB_REAL).
 cat >"$work/perturb.json" <<'JSON'
 {
   "scenes": ["mockup-vine", "open-stem"],
   "seeds": 4,
-  "sweep_seeds": 2,
-  "joint": { "samples": 2, "seed": 5 },
+  "sweep_seeds": 1,
+  "sweep_scenes": ["mockup-vine"],
+  "duration_s": 2.0,
+  "joint": { "samples": 2, "seed": 11 },
   "factors": {
-    "depth_noise_scale": [2, 10],
-    "hand_eye_translation_m": [0.005, 0.02],
-    "tear_force_scale": [0.25, 0.5],
-    "command_latency_extra_cycles": [1, 5]
+    "depth_noise_scale": [10],
+    "capture_latency_extra_s": [0.1],
+    "dropped_frame_rate": [0.5],
+    "joint_noise_extra_rad": [0.003],
+    "hand_eye_translation_m": [0.02],
+    "hand_eye_rotation_rad": [0.05],
+    "arm_base_offset_m": [0.02],
+    "force_bias_n": [1.0],
+    "force_noise_extra_n": [0.5],
+    "stem_stiffness_scale": [2],
+    "tear_force_scale": [0.5],
+    "command_latency_extra_cycles": [5]
   }
 }
 JSON
 timeout 30 "$bin" campaign plan --perturb "$work/perturb.json" --out "$work/plan.jsonl" >/dev/null
+# One more task, on a scene that is not built in: the simulator refuses it (exit 2), and every
+# executor must record it as crashed with the same bytes.
+crash="999999-no-such-scene-s1"
+head -n 1 "$work/plan.jsonl" | "$py" -c '
+import json, sys
+t = json.load(sys.stdin)
+t["id"], t["scene"] = sys.argv[1], "no-such-scene"
+print(json.dumps(t, separators=(",", ":")))' "$crash" >>"$work/plan.jsonl"
 n=$(wc -l <"$work/plan.jsonl")
-[ "$n" -ge 24 ] || { echo "plan has only $n tasks" >&2; exit 1; }
-id_of() { sed -n "${1}p" "$work/plan.jsonl" | "$py" -c 'import json,sys; print(json.load(sys.stdin)["id"])'; }
-crash="$(id_of 3)"
-garbage="$(id_of 5)"
-fake=(--fake-runner --fake-crash "$crash" --fake-garbage "$garbage")
+[ "$n" -ge 25 ] || { echo "plan has only $n tasks" >&2; exit 1; }
+fake=()
 
 fails=0
 check() { # name dir
@@ -69,24 +86,24 @@ check() { # name dir
   fi
 }
 
-timeout -k 5 120 "$bin" campaign run --plan "$work/plan.jsonl" --out "$work/j1" --jobs 1 "${fake[@]}" >/dev/null
+timeout -k 5 900 "$bin" campaign run --plan "$work/plan.jsonl" --out "$work/j1" --jobs 1 ${fake[@]+"${fake[@]}"} >/dev/null
 [ "$(ls "$work/j1/results" | wc -l)" -eq "$n" ] || { echo "FAIL: --jobs 1 wrote $(ls "$work/j1/results" | wc -l) of $n" >&2; exit 1; }
-grep -q '"reason":"crashed: killed by signal 6"' "$work/j1/results/$crash.json" || { echo "FAIL: abort not recorded" >&2; exit 1; }
-grep -q '"reason":"crashed: invalid result on stdout"' "$work/j1/results/$garbage.json" || { echo "FAIL: garbage not recorded" >&2; exit 1; }
-echo "ok: --jobs 1 recorded both crashing tasks as failed with their reason"
+grep -q '"reason":"crashed: exit code 2"' "$work/j1/results/$crash.json" || { echo "FAIL: the crash is not recorded" >&2; exit 1; }
+[ "$(grep -l '"crashed":true' "$work/j1/results/"*.json | wc -l)" -eq 1 ] || { echo "FAIL: a simulated task crashed" >&2; exit 1; }
+echo "ok: --jobs 1 ran $((n - 1)) simulated tasks and recorded the crashing one with its reason"
 
-timeout -k 5 120 "$bin" campaign run --plan "$work/plan.jsonl" --out "$work/j2" --jobs 2 "${fake[@]}" >/dev/null
+timeout -k 5 900 "$bin" campaign run --plan "$work/plan.jsonl" --out "$work/j2" --jobs 2 ${fake[@]+"${fake[@]}"} >/dev/null
 check "--jobs 2" "$work/j2"
 for i in 0 1; do
-  timeout -k 5 120 "$bin" campaign run --plan "$work/plan.jsonl" --out "$work/sh" --jobs 1 --shard "$i/2" "${fake[@]}" >/dev/null
+  timeout -k 5 900 "$bin" campaign run --plan "$work/plan.jsonl" --out "$work/sh" --jobs 1 --shard "$i/2" ${fake[@]+"${fake[@]}"} >/dev/null
 done
 check "two shards" "$work/sh"
 
 pargs=()
-for x in "${fake[@]}"; do pargs+=("--precut-arg=$x"); done
+for x in ${fake[@]+"${fake[@]}"}; do pargs+=("--precut-arg=$x"); done
 set +e
 timeout -k 10 600 "$venv/bin/python" "$root/tools/campaign_ray.py" --plan "$work/plan.jsonl" \
-  --out "$work/ray" --precut "$bin" --num-cpus 2 "${pargs[@]}" >"$work/ray.out" 2>"$work/ray.err" &
+  --out "$work/ray" --precut "$bin" --num-cpus 2 ${pargs[@]+"${pargs[@]}"} >"$work/ray.out" 2>"$work/ray.err" &
 ray_pid=$!
 wait "$ray_pid"; rc=$?
 ray_pid=""

@@ -294,6 +294,10 @@ pub struct Task {
     pub scene: String,
     /// Seed of every random model of the run.
     pub seed: u64,
+    /// Simulated duration cap of the task [s] (absent: the scene's `duration_s`): a task that
+    /// has not reached the pre-cut state by then fails with that reason.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub duration_s: Option<f64>,
     /// `"nominal"`, `"joint"` or the name of the one factor that is off nominal.
     pub factor: String,
     /// The level of that factor (`null` for nominal and joint tasks).
@@ -320,6 +324,9 @@ impl Task {
                 self.scene
             ));
         }
+        if let Some(d) = self.duration_s {
+            check_duration(d).map_err(|rule| format!("duration_s {rule}"))?;
+        }
         match self.factor.as_str() {
             NOMINAL | JOINT => {
                 if self.level.is_some() {
@@ -343,6 +350,17 @@ impl Task {
             return Err("a nominal task's perturbation must be nominal".into());
         }
         self.perturbation.validate()
+    }
+}
+
+/// Longest task duration [s] (as `precut sim --duration`).
+pub const MAX_DURATION_S: f64 = 3600.0;
+
+fn check_duration(d: f64) -> Result<(), String> {
+    if d.is_finite() && d > 0.0 && d <= MAX_DURATION_S {
+        Ok(())
+    } else {
+        Err(format!("must be in (0, {MAX_DURATION_S}] s, got {d}"))
     }
 }
 
@@ -417,6 +435,10 @@ pub struct PerturbFile {
     pub seeds: u64,
     /// Seeds `1..=sweep_seeds` for every level of the one-factor sweeps (at most `seeds`).
     pub sweep_seeds: u64,
+    /// Simulated duration cap of every task [s] (default: each scene's `duration_s`;
+    /// `--duration` overrides): what a task that never reaches the pre-cut state costs.
+    #[serde(default)]
+    pub duration_s: Option<f64>,
     /// Scenes the one-factor sweeps run on (default: every scene of the plan); a scene not
     /// selected by `--scenes` is skipped.
     #[serde(default)]
@@ -535,6 +557,9 @@ impl PerturbFile {
         if f.seeds == 0 {
             return Err(format!("{}: seeds must be >= 1", at("seeds")));
         }
+        if let Some(d) = f.duration_s {
+            check_duration(d).map_err(|rule| format!("{}: duration_s {rule}", at("duration_s")))?;
+        }
         if f.sweep_seeds > f.seeds {
             return Err(format!(
                 "{}: sweep_seeds ({}) must be <= seeds ({})",
@@ -576,6 +601,8 @@ pub struct PlanRequest {
     pub scenes: Option<Vec<String>>,
     /// `None` = the file's seeds.
     pub seeds: Option<u64>,
+    /// `None` = the file's duration cap (else each scene's duration) [s].
+    pub duration_s: Option<f64>,
 }
 
 /// SplitMix64: a small deterministic generator for the plan's draws (not the simulator's).
@@ -670,6 +697,10 @@ pub fn make_plan(file: &PerturbFile, req: &PlanRequest) -> Result<Vec<Task>, Str
     if seeds == 0 {
         return Err("--seeds must be >= 1".into());
     }
+    let duration_s = req.duration_s.or(file.duration_s);
+    if let Some(d) = req.duration_s {
+        check_duration(d).map_err(|rule| format!("--duration {rule}"))?;
+    }
     let sweep_seeds = file.sweep_seeds.min(seeds);
     let levels: u64 = FACTORS
         .iter()
@@ -695,6 +726,7 @@ pub fn make_plan(file: &PerturbFile, req: &PlanRequest) -> Result<Vec<Task>, Str
             id,
             scene: scene.to_string(),
             seed,
+            duration_s,
             factor: factor.to_string(),
             level,
             perturbation: p,
@@ -841,15 +873,31 @@ mod tests {
         let req = PlanRequest {
             scenes: Some(vec!["open-stem".into()]),
             seeds: Some(2),
+            duration_s: Some(3.0),
         };
         let tasks = make_plan(&f, &req).unwrap();
         assert!(tasks.iter().all(|t| t.scene == "open-stem"));
         assert_eq!(tasks.iter().filter(|t| t.factor == NOMINAL).count(), 2);
         assert!(tasks.iter().all(|t| t.factor == JOINT || t.seed <= 2));
+        assert!(tasks.iter().all(|t| t.duration_s == Some(3.0)));
+        assert!(parse_plan(&plan_text(&tasks), "p")
+            .unwrap()
+            .iter()
+            .all(|t| t.duration_s == Some(3.0)));
         let dup = PlanRequest {
             scenes: Some(vec!["a".into(), "a".into()]),
             seeds: None,
+            duration_s: None,
         };
+        assert!(make_plan(
+            &f,
+            &PlanRequest {
+                duration_s: Some(0.0),
+                ..PlanRequest::default()
+            }
+        )
+        .unwrap_err()
+        .contains("--duration must be in (0, 3600] s"));
         assert!(make_plan(&f, &dup).unwrap_err().contains("twice"));
     }
 
@@ -875,6 +923,7 @@ mod tests {
             &PlanRequest {
                 scenes: Some(vec!["open-stem".into()]),
                 seeds: Some(3),
+                duration_s: None,
             },
         )
         .unwrap();
@@ -912,6 +961,10 @@ mod tests {
             (
                 lines[0].replace("\"id\":\"", "\"id\":\"../"),
                 "plan line 1: id",
+            ),
+            (
+                lines[0].replace("\"seed\":1,", "\"seed\":1,\"duration_s\":-2,"),
+                "plan line 1: duration_s must be in (0, 3600] s, got -2",
             ),
             (String::new(), "no task"),
         ];
@@ -973,6 +1026,7 @@ mod tests {
             &PlanRequest {
                 scenes: Some(vec!["open-stem".into()]),
                 seeds: Some(1),
+                duration_s: None,
             },
         )
         .unwrap();

@@ -633,6 +633,7 @@ mod tests {
             &PlanRequest {
                 scenes: Some(vec!["mockup-vine".into(), "b".into()]),
                 seeds: Some(3),
+                duration_s: None,
             },
         )
         .unwrap();

@@ -30,6 +30,9 @@ pub struct TaskResult {
     pub id: String,
     pub scene: String,
     pub seed: u64,
+    /// The task's duration cap [s] (absent: the scene's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub duration_s: Option<f64>,
     pub factor: String,
     pub level: Option<f64>,
     pub perturbation: Perturbation,
@@ -56,6 +59,7 @@ impl TaskResult {
             id: task.id.clone(),
             scene: task.scene.clone(),
             seed: task.seed,
+            duration_s: task.duration_s,
             factor: task.factor.clone(),
             level: task.level,
             perturbation: task.perturbation,
@@ -79,6 +83,7 @@ impl TaskResult {
         self.id == task.id
             && self.scene == task.scene
             && self.seed == task.seed
+            && self.duration_s == task.duration_s
             && self.factor == task.factor
             && self.level == task.level
             && self.perturbation == task.perturbation
@@ -285,6 +290,7 @@ pub fn fake_result(task: &Task) -> TaskResult {
         id: task.id.clone(),
         scene: task.scene.clone(),
         seed: task.seed,
+        duration_s: task.duration_s,
         factor: task.factor.clone(),
         level: task.level,
         perturbation: task.perturbation,
@@ -621,14 +627,68 @@ pub fn run_tasks(
 }
 
 /// Whether the real simulator is in this build (`run-task` without the test-only fake).
-pub const SIMULATOR_AVAILABLE: bool = false;
+pub const SIMULATOR_AVAILABLE: bool = true;
 
-/// Runs `task` on the simulator, exactly as `precut sim` does, plots off.
+/// Keys of `summary.json` that depend on the machine and the clock: left out of a result so
+/// that results compare byte for byte whichever executor (and host) ran them.
+pub const WALL_CLOCK_KEYS: [&str; 2] = ["wall_time_s", "speed_vs_real_time"];
+
+/// Runs `task` on the simulator exactly as `precut sim --scene S --seed N --duration D
+/// --no-plots` does (same scene, configuration, runner and controller), with the task's
+/// perturbation applied to the simulated world. Renders on one thread: tasks run side by side
+/// and the image does not depend on the number of render threads.
+///
+/// Errors: the scene is not built in, or the simulator refused the run (bad input).
 pub fn simulate_task(task: &Task) -> Result<TaskResult> {
-    bail!(
-        "task {}: the simulator is not in this build yet (precut sim); only the test-only fake runner can run tasks",
-        task.id
+    use crate::sim::scene::{Scene, BUILTIN};
+    if !BUILTIN.iter().any(|(n, _)| *n == task.scene) {
+        bail!(
+            "task {}: scene {:?} is not a built-in scene ({})",
+            task.id,
+            task.scene,
+            BUILTIN
+                .iter()
+                .map(|(n, _)| *n)
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
+    let scene = Scene::load(&task.scene)?;
+    let cfg = crate::cli::sim::config_for(&scene, None)?;
+    let out = crate::cli::sim::simulate(
+        &scene,
+        &cfg,
+        crate::sim::runner::Options {
+            seed: Some(task.seed),
+            duration: task.duration_s,
+            full_res: false,
+            threads: 1,
+            progress: None,
+            perturbation: task.perturbation,
+        },
     )
+    .with_context(|| format!("task {}", task.id))?;
+    let s = out.summary;
+    let mut summary = serde_json::to_value(&s).context("summary")?;
+    if let Some(m) = summary.as_object_mut() {
+        for k in WALL_CLOCK_KEYS {
+            m.remove(k);
+        }
+    }
+    Ok(TaskResult {
+        id: task.id.clone(),
+        scene: task.scene.clone(),
+        seed: task.seed,
+        duration_s: task.duration_s,
+        factor: task.factor.clone(),
+        level: task.level,
+        perturbation: task.perturbation,
+        reached_precut: s.reached_precut,
+        reason: s.reason,
+        precut_time_s: s.precut_time_s,
+        crashed: false,
+        summary: Some(summary),
+    })
 }
 
 #[cfg(test)]
@@ -644,6 +704,7 @@ mod tests {
             &PlanRequest {
                 scenes: Some(vec!["open-stem".into(), "mockup-vine".into()]),
                 seeds: Some(4),
+                duration_s: None,
             },
         )
         .unwrap();

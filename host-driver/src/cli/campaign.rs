@@ -1,7 +1,7 @@
 //! `precut campaign plan|run|run-task|report`: the robustness campaign (see
 //! [`crate::campaign`]).
 //!
-//! * `plan [--scenes all|A,B] [--seeds N] [--perturb FILE] --out PLAN.jsonl`
+//! * `plan [--scenes all|A,B] [--seeds N] [--duration S] [--perturb FILE] --out PLAN.jsonl`
 //! * `run --plan PLAN.jsonl --out DIR [--jobs N] [--shard I/N] [--task-timeout S]`
 //! * `run-task [TASK_JSON]` (else one line on stdin): the result line on stdout
 //! * `report DIR`: `DIR/report.json`, `DIR/report.md`, `DIR/plots/*.png`
@@ -45,6 +45,10 @@ pub struct PlanArgs {
     /// Seeds 1..=N at the nominal point (default: the perturbation file's).
     #[arg(long, value_name = "N")]
     pub seeds: Option<u64>,
+    /// Simulated duration cap of every task [s] (default: the perturbation file's
+    /// `duration_s`, else each scene's).
+    #[arg(long, value_name = "S")]
+    pub duration: Option<f64>,
     /// Perturbation levels (default: fixtures/campaign/default.json, built in).
     #[arg(long, value_name = "FILE")]
     pub perturb: Option<PathBuf>,
@@ -207,6 +211,7 @@ pub fn plan_cmd(a: &PlanArgs) -> Result<()> {
         &PlanRequest {
             scenes,
             seeds: a.seeds,
+            duration_s: a.duration,
         },
     )
     .map_err(bad)?;

@@ -189,6 +189,7 @@ pub fn run(args: &Args) -> Result<Summary, BadInput> {
         full_res: args.full_res,
         threads: 2,
         progress: progress_bar(),
+        perturbation: crate::campaign::Perturbation::NOMINAL,
     };
     let out = simulate(&scene, &cfg, opts).map_err(BadInput)?;
     if std::io::stderr().is_terminal() {

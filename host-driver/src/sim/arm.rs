@@ -6,9 +6,18 @@
 //! Then the hardware speed limit, the speed slider and the joint limits apply, and the joint
 //! positions integrate the velocities (semi-implicit Euler). Optional: the command takes effect
 //! one cycle late. Measurements carry seeded Gaussian noise.
+//!
+//! Campaign perturbations (issue 10), all off by default: the arm's controller box may execute
+//! commands more cycles late ([`SimArm::with_command_delay`]), its encoders may be noisier
+//! ([`SimArm::with_extra_q_noise`]), and [`solve_pose`] finds the joints that put a displaced
+//! arm's tool where the scene holds it.
+
+use std::collections::VecDeque;
 
 use crate::sim::rng::Gauss;
 use crate::sim::scene::Robot;
+use nalgebra::{Isometry3, Vector6};
+use precut_core::kinematics::ArmKinematics;
 
 /// One simulated arm's joint state.
 #[derive(Clone, Debug)]
@@ -22,6 +31,11 @@ pub struct SimArm {
     pending: [f64; 6],
     /// First joint that hit a hardware limit (the arm then stops: a protective stop).
     pub limit_hit: Option<usize>,
+    /// Commands in transit for the extra command latency (empty = none): each cycle the new
+    /// command goes in at the back and the one that takes effect comes out at the front.
+    delay: VecDeque<[f64; 6]>,
+    /// Extra σ of the measured joint positions [rad] and its own noise stream.
+    extra_q_noise: Option<(f64, Gauss)>,
 }
 
 impl SimArm {
@@ -33,7 +47,25 @@ impl SimArm {
             model: model.clone(),
             pending: [0.0; 6],
             limit_hit: None,
+            delay: VecDeque::new(),
+            extra_q_noise: None,
         }
+    }
+
+    /// Commands take effect `cycles` control cycles later than the model says (on top of
+    /// `one_cycle_latency`): a slower controller box or network. The arm receives zero
+    /// velocity until the first delayed command arrives.
+    pub fn with_command_delay(mut self, cycles: u32) -> Self {
+        self.delay = std::iter::repeat_n([0.0; 6], cycles as usize).collect();
+        self
+    }
+
+    /// Noisier encoders: independent Gaussian noise of σ = `sigma` [rad] from `g` is added to
+    /// every measured joint position, on top of the model's `q_noise` (the variances add).
+    /// `sigma` = 0 leaves the measurements as they are.
+    pub fn with_extra_q_noise(mut self, sigma: f64, g: Gauss) -> Self {
+        self.extra_q_noise = (sigma > 0.0).then_some((sigma, g));
+        self
     }
 
     /// Advances the arm by `dt` [s] under the joint-velocity command `qd_cmd` [rad/s].
@@ -42,6 +74,10 @@ impl SimArm {
         let mut cmd = [0.0; 6];
         for (c, v) in cmd.iter_mut().zip(qd_cmd) {
             *c = if v.is_finite() { *v } else { 0.0 };
+        }
+        if !self.delay.is_empty() {
+            self.delay.push_back(cmd);
+            cmd = self.delay.pop_front().unwrap_or([0.0; 6]);
         }
         let target_cmd = if self.model.one_cycle_latency {
             core::mem::replace(&mut self.pending, cmd)
@@ -75,16 +111,53 @@ impl SimArm {
         }
     }
 
-    /// The measured joints and velocities, with seeded noise.
-    pub fn measure(&self, g: &mut Gauss) -> ([f64; 6], [f64; 6]) {
+    /// The measured joints and velocities, with seeded noise (and the extra joint noise, from
+    /// its own stream, if any).
+    pub fn measure(&mut self, g: &mut Gauss) -> ([f64; 6], [f64; 6]) {
         let mut q = self.q;
         let mut qd = self.qd;
         for (qi, qdi) in q.iter_mut().zip(qd.iter_mut()) {
             *qi += self.model.q_noise * g.sample();
             *qdi += self.model.qd_noise * g.sample();
         }
+        if let Some((sigma, g2)) = self.extra_q_noise.as_mut() {
+            for qi in q.iter_mut() {
+                *qi += *sigma * g2.sample();
+            }
+        }
         (q, qd)
     }
+}
+
+/// Newton iterations of [`solve_pose`] (it converges quadratically from a start a few cm off;
+/// the bound keeps the work fixed).
+const SOLVE_ITER: usize = 50;
+
+/// Joints near `q0` that put the tool of `kin` at `target`: Newton steps on the 6-D pose error
+/// with the geometric Jacobian (scene set-up only, never in the loop). `None` when no step
+/// reaches 1e-10 (position [m] and rotation [rad]) within [`SOLVE_ITER`] iterations, or at a
+/// singular Jacobian.
+pub fn solve_pose(kin: &ArmKinematics, target: &Isometry3<f64>, q0: &[f64; 6]) -> Option<[f64; 6]> {
+    let mut q = *q0;
+    for _ in 0..SOLVE_ITER {
+        let (t, j) = kin.fk_and_jacobian(&q);
+        let t = precut_core::kinematics::to_isometry3(&t);
+        let e_p = target.translation.vector - t.translation.vector;
+        let e_r = (target.rotation * t.rotation.inverse()).scaled_axis();
+        if e_p.norm() < 1e-10 && e_r.norm() < 1e-10 {
+            return Some(q);
+        }
+        let e = Vector6::new(e_p.x, e_p.y, e_p.z, e_r.x, e_r.y, e_r.z);
+        let dq = j.lu().solve(&e)?;
+        for (qi, d) in q.iter_mut().zip(dq.iter()) {
+            // A bounded step keeps a far start from jumping to another branch.
+            *qi += d.clamp(-0.2, 0.2);
+        }
+        if !q.iter().all(|x| x.is_finite()) {
+            return None;
+        }
+    }
+    None
 }
 
 #[cfg(test)]
@@ -133,6 +206,82 @@ mod tests {
         assert_eq!(a.qd, [0.0; 6]);
         a.step(&[0.0; 6], 0.002);
         assert!((a.qd[0] - 0.001).abs() < 1e-15);
+    }
+
+    #[test]
+    fn extra_command_delay_shifts_the_executed_commands_by_whole_cycles() {
+        let mut m = model();
+        m.speedj_acceleration = 1e6;
+        let cmds: Vec<[f64; 6]> = (1..=8).map(|k| [0.01 * k as f64; 6]).collect();
+        for (latency, extra) in [(false, 0u32), (false, 3), (true, 0), (true, 2)] {
+            m.one_cycle_latency = latency;
+            let mut a = SimArm::new([0.0; 6], &m).with_command_delay(extra);
+            let lag = extra as usize + usize::from(latency);
+            for (k, c) in cmds.iter().enumerate() {
+                a.step(c, 0.002);
+                let want = if k >= lag { cmds[k - lag][0] } else { 0.0 };
+                assert!(
+                    (a.qd[0] - want).abs() < 1e-15,
+                    "lag {lag}, cycle {k}: {}",
+                    a.qd[0]
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn extra_joint_noise_adds_its_variance_and_zero_adds_nothing() {
+        use crate::sim::rng::{stream, Stream};
+        let mut m = model();
+        m.q_noise = 1e-3;
+        let sigma2 = 2e-3;
+        let mut plain = SimArm::new([0.5; 6], &m);
+        let mut zero = SimArm::new([0.5; 6], &m)
+            .with_extra_q_noise(0.0, Gauss::new(stream(1, Stream::JointNoiseExtra, 0)));
+        let mut noisy = SimArm::new([0.5; 6], &m)
+            .with_extra_q_noise(sigma2, Gauss::new(stream(1, Stream::JointNoiseExtra, 0)));
+        let (mut g1, mut g2, mut g3) = (
+            Gauss::new(stream(1, Stream::CameraArm, 0)),
+            Gauss::new(stream(1, Stream::CameraArm, 0)),
+            Gauss::new(stream(1, Stream::CameraArm, 0)),
+        );
+        let n = 20_000;
+        let mut s2 = 0.0;
+        for _ in 0..n {
+            let a = plain.measure(&mut g1);
+            assert_eq!(a, zero.measure(&mut g2), "sigma 0 changes nothing");
+            let (q, qd) = noisy.measure(&mut g3);
+            // The model's own noise is drawn as before; only q gets the extra noise.
+            assert_eq!(qd, a.1);
+            s2 += q.iter().map(|x| (x - 0.5) * (x - 0.5)).sum::<f64>() / 6.0;
+        }
+        let var = s2 / n as f64;
+        let want = 1e-6 + sigma2 * sigma2;
+        assert!(
+            (var / want - 1.0).abs() < 0.03,
+            "variance {var:e} vs {want:e}"
+        );
+    }
+
+    #[test]
+    fn solve_pose_reaches_a_displaced_target() {
+        let mount = precut_core::config::ArmMount {
+            base: precut_core::config::Pose {
+                p: [0.3, 0.45, 0.0],
+                rpy: [0.0; 3],
+            },
+            tool: precut_core::config::Pose {
+                p: [0.0, 0.0, 0.15],
+                rpy: [0.0; 3],
+            },
+        };
+        let kin = ArmKinematics::new(&mount);
+        let q0 = [2.17, -1.57, 2.11, 2.6, -2.17, 0.0];
+        let target = nalgebra::Translation3::new(0.01, -0.02, 0.015) * kin.fk(&q0);
+        let q = solve_pose(&kin, &target, &q0).expect("converges");
+        let got = kin.fk(&q);
+        assert!((got.translation.vector - target.translation.vector).norm() < 1e-9);
+        assert!(got.rotation.angle_to(&target.rotation) < 1e-9);
     }
 
     #[test]

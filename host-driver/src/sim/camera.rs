@@ -15,6 +15,10 @@
 //! - Points are deprojected with the noisy depth, then transformed to the world frame with the
 //!   camera pose that the host believes in (the measured joints at capture) and pushed into a
 //!   [`precut_core::cloud::Frame`].
+//! - Campaign perturbations (issue 10): [`hand_eye_error`] is how the real camera sits on the
+//!   tool with respect to the {C} the configuration believes (the image is rendered from the
+//!   true pose, the points are put in the world with the believed one); [`FrameLoss`] loses
+//!   whole frames between the camera and the controller (a USB or network drop).
 
 use crate::sim::rng::{self, Stream};
 use nalgebra::Isometry3;
@@ -397,6 +401,43 @@ impl DepthImage {
     }
 }
 
+/// The hand–eye calibration error as the transform from the believed {C} to the true camera
+/// frame: a displacement `t` [m] and a rotation vector `r` (axis × angle) [rad], both in the
+/// believed {C}: `true = believed · Δ`, `Δ = T(t) R(r)`. `None` when both are zero (no error,
+/// so the nominal run does not even multiply by an identity).
+pub fn hand_eye_error(t: &[f64; 3], r: &[f64; 3]) -> Option<Isometry3<f64>> {
+    if *t == [0.0; 3] && *r == [0.0; 3] {
+        return None;
+    }
+    Some(Isometry3::new(
+        Vec3::new(t[0], t[1], t[2]),
+        Vec3::new(r[0], r[1], r[2]),
+    ))
+}
+
+/// Whole frames lost on the way to the controller, each with probability `rate`, drawn per
+/// frame from the run's seed on a stream of its own (so the depth noise of the frames that do
+/// arrive is the same as without losses).
+#[derive(Clone, Debug)]
+pub struct FrameLoss {
+    rate: f64,
+    rng: rand_chacha::ChaCha8Rng,
+}
+
+impl FrameLoss {
+    /// `None` when `rate` is 0.
+    pub fn new(rate: f64, seed: u64) -> Option<Self> {
+        (rate > 0.0).then(|| FrameLoss {
+            rate,
+            rng: rng::stream(seed, Stream::FrameDrop, 0),
+        })
+    }
+    /// Whether the next frame is lost (one draw per captured frame).
+    pub fn lost(&mut self) -> bool {
+        rng::uniform(&mut self.rng) < self.rate
+    }
+}
+
 /// Rays per tile side of the culling index (8 × 8 rays: small enough that a tile's cone is
 /// narrow, large enough that building the lists costs less than the rays).
 pub const TILE: usize = 8;
@@ -628,6 +669,59 @@ mod tests {
             fps: 30.0,
             latency_s: 0.0,
         }
+    }
+
+    #[test]
+    fn hand_eye_error_moves_the_true_camera_in_the_believed_frame() {
+        assert!(hand_eye_error(&[0.0; 3], &[0.0; 3]).is_none());
+        let believed = pose();
+        let d = hand_eye_error(&[0.01, 0.0, 0.0], &[0.0, 0.0, 0.02]).unwrap();
+        let truth = believed * d;
+        // 1 cm along the believed x_c (= −y of the world here), 0.02 rad about z_c.
+        let dp = truth.translation.vector - believed.translation.vector;
+        assert!((dp - Vec3::new(0.0, -0.01, 0.0)).norm() < 1e-15);
+        assert!((truth.rotation.angle_to(&believed.rotation) - 0.02).abs() < 1e-12);
+        let z_t = truth.rotation * Vec3::z();
+        assert!(
+            (z_t - Vec3::x()).norm() < 1e-12,
+            "a turn about z_c keeps the view axis"
+        );
+        // A ball 1 m ahead seen by the true camera, deprojected with the believed pose: its
+        // points land 1 cm the other way (the camera moved by −1 cm in y, the ball seems to
+        // have moved by +1 cm); without the error they land on the ball.
+        let geo = Geometry::new(&[Solid::Ball {
+            c: Vec3::new(1.0, 0.0, 0.0),
+            r: 0.05,
+            kind: Kind::Bunch,
+        }]);
+        let cam = DepthCamera::new(&cam());
+        let mean_y = |pose_true: &Isometry3<f64>| {
+            let img = cam.render(&geo, pose_true, 1, 0, false);
+            let mut f = Box::new(Frame::new());
+            f.begin(0.0, believed.translation.vector, Vec3::zeros(), 0.7)
+                .unwrap();
+            cam.deproject_into(&img, &believed, &mut f);
+            assert!(f.rest().len() > 50);
+            f.rest().iter().map(|p| p.y).sum::<f64>() / f.rest().len() as f64
+        };
+        assert!(mean_y(&believed).abs() < 1e-3);
+        let y = mean_y(&truth);
+        assert!(
+            (y - 0.01).abs() < 1e-3,
+            "shifted opposite to the camera: {y}"
+        );
+    }
+
+    #[test]
+    fn frame_loss_rate_is_seeded_and_zero_is_none() {
+        assert!(FrameLoss::new(0.0, 1).is_none());
+        let count = |seed| {
+            let mut l = FrameLoss::new(0.3, seed).unwrap();
+            (0..10_000).filter(|_| l.lost()).count()
+        };
+        assert_eq!(count(4), count(4));
+        assert_ne!(count(4), count(5));
+        assert!((count(4) as f64 / 10_000.0 - 0.3).abs() < 0.02);
     }
 
     /// Camera at the origin looking along +x (z_c = x, x_c = −y, y_c = −z).

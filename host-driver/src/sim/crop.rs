@@ -8,7 +8,9 @@
 //!   T = max(0, k (d − L) + c ḋ). Above `tear_force` it tears: the run fails.
 //! - The sensor reads the force the gripper applies to the crop, f = T u with u the unit vector
 //!   from the stem base to the bunch top (tared: the crop's weight is not in it), plus seeded
-//!   noise per axis.
+//!   noise per axis. Campaign perturbations (issue 10): a constant bias (a tare taken under a
+//!   load, or drift) and extra noise from its own stream ([`ForceSensor::with_errors`]); the
+//!   stem's stiffness and tear force are the scene's, scaled by the campaign before the run.
 //! - Wind sways each leaf about its petiole.
 
 use crate::sim::rng::{self, Gauss, Stream};
@@ -164,6 +166,10 @@ impl Crop {
 pub struct ForceSensor {
     noise_n: f64,
     g: Gauss,
+    /// Constant error of the tared reading, world frame [N] (`None`: none).
+    bias: Option<Vec3>,
+    /// Extra σ per axis [N] and its own stream (`None`: none).
+    extra: Option<(f64, Gauss)>,
 }
 
 impl ForceSensor {
@@ -171,16 +177,41 @@ impl ForceSensor {
         ForceSensor {
             noise_n,
             g: Gauss::new(rng::stream(seed, Stream::Force, 0)),
+            bias: None,
+            extra: None,
         }
     }
+
+    /// A worse sensor: every reading is off by `bias` [N] (world frame: the tare was taken
+    /// under a load, or the sensor drifted) and carries extra independent noise of σ =
+    /// `extra_noise_n` per axis [N] from its own stream, on top of the model's (the variances
+    /// add). Zero values change nothing, bit for bit.
+    pub fn with_errors(mut self, bias: [f64; 3], extra_noise_n: f64, seed: u64) -> Self {
+        self.bias = (bias != [0.0; 3]).then(|| Vec3::new(bias[0], bias[1], bias[2]));
+        self.extra = (extra_noise_n > 0.0).then(|| {
+            (
+                extra_noise_n,
+                Gauss::new(rng::stream(seed, Stream::ForceNoiseExtra, 0)),
+            )
+        });
+        self
+    }
+
     /// One reading of the true force `f` [N].
     pub fn read(&mut self, f: Vec3) -> Vec3 {
         let n = self.noise_n;
-        f + Vec3::new(
+        let mut r = f + Vec3::new(
             n * self.g.sample(),
             n * self.g.sample(),
             n * self.g.sample(),
-        )
+        );
+        if let Some((s, g)) = self.extra.as_mut() {
+            r += Vec3::new(*s * g.sample(), *s * g.sample(), *s * g.sample());
+        }
+        if let Some(b) = self.bias {
+            r += b;
+        }
+        r
     }
 }
 
@@ -320,6 +351,28 @@ mod tests {
         let moved = Isometry3::translation(1.0, 2.0, 3.0);
         let m: Vec<_> = c1.berries(&moved).collect();
         assert!((m[5].0 - a[5].0 - Vec3::new(1.0, 2.0, 3.0)).norm() < 1e-12);
+    }
+
+    #[test]
+    fn force_bias_shifts_the_tared_reading_by_the_bias_and_extra_noise_adds_variance() {
+        let f = Vec3::new(0.3, -1.0, 2.0);
+        let bias = [0.5, -0.25, 1.0];
+        let mut plain = ForceSensor::new(0.02, 9);
+        let mut zero = ForceSensor::new(0.02, 9).with_errors([0.0; 3], 0.0, 9);
+        let mut biased = ForceSensor::new(0.02, 9).with_errors(bias, 0.0, 9);
+        let mut noisy = ForceSensor::new(0.02, 9).with_errors([0.0; 3], 0.3, 9);
+        let n = 20_000;
+        let mut s2 = 0.0;
+        for _ in 0..n {
+            let a = plain.read(f);
+            assert_eq!(a, zero.read(f), "no error, same bits");
+            let b = biased.read(f);
+            assert!((b - a - Vec3::new(bias[0], bias[1], bias[2])).norm() < 1e-12);
+            s2 += (noisy.read(f) - f).norm_squared() / 3.0;
+        }
+        let var = s2 / n as f64;
+        let want = 0.02f64.powi(2) + 0.3f64.powi(2);
+        assert!((var / want - 1.0).abs() < 0.03, "variance {var} vs {want}");
     }
 
     #[test]

@@ -17,6 +17,14 @@ pub enum Stream {
     Depth = 5,
     /// The bunch's berry layout (geometry, seeded by the scene, not by the run).
     Berries = 6,
+    /// Campaign perturbations (issue 10), each its own stream so that the nominal streams
+    /// above draw the same numbers whether a perturbation is on or not.
+    /// Extra joint-measurement noise: index 0 = camera arm, 1 = grasping arm.
+    JointNoiseExtra = 7,
+    /// Extra force-sensor noise.
+    ForceNoiseExtra = 8,
+    /// Lost camera frames.
+    FrameDrop = 9,
 }
 
 /// A ChaCha8 generator for (seed, purpose, index).

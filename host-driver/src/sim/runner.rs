@@ -10,15 +10,28 @@
 //! 4. the controller steps and returns both arms' joint velocities;
 //! 5. the arms integrate them (speedj), the bunch follows the gripper, the stem stretches.
 //!
+//! A campaign task (issue 10) changes the world, never the controller's configuration, through
+//! [`Options::perturbation`]: the scene-level factors by [`Scene::perturbed`]; here, lost
+//! frames ([`FrameLoss`]), the true camera mounted off the believed {C} ([`hand_eye_error`]:
+//! rendered from the true pose, deprojected with the believed one), the grasping arm's true
+//! base displaced from the configured one (it holds the bunch where the bunch hangs, so its
+//! joints are the ones that put its displaced tool there; the host computes p_g with the
+//! configured base), noisier encoders, a biased and noisier force sensor, and commands
+//! executed more cycles late. Each random part has its own seeded stream, so the nominal
+//! perturbation gives the same run, bit for bit, as no perturbation.
+//!
 //! The run ends at the pre-cut state, at a fault, when the stem tears, when an arm hits a
 //! hardware joint limit, or when the duration is over. Nothing here holds a law of the paper:
 //! the controller is behind the [`Brain`] trait (the core's `Controller` in production).
 
+use crate::campaign::Perturbation;
 use crate::report::figures::FreeSpaceView;
 use crate::report::summary::{Summary, VisibleStemPoints};
 use crate::report::trace::TraceRow;
-use crate::sim::arm::SimArm;
-use crate::sim::camera::{DepthCamera, DepthImage, Geometry, Kind, Solid};
+use crate::sim::arm::{self, SimArm};
+use crate::sim::camera::{
+    hand_eye_error, DepthCamera, DepthImage, FrameLoss, Geometry, Kind, Solid,
+};
 use crate::sim::crop::{Crop, ForceSensor, StemState, WindField};
 use crate::sim::rng::{self, Gauss, Stream};
 use crate::sim::scene::Scene;
@@ -104,6 +117,8 @@ pub struct Options {
     pub threads: usize,
     /// Called with the fraction of simulated time done, about every 1 %.
     pub progress: Option<Box<dyn FnMut(f64) + Send>>,
+    /// What the world does differently from the scene (campaign tasks); nominal by default.
+    pub perturbation: Perturbation,
 }
 
 impl Default for Options {
@@ -114,6 +129,7 @@ impl Default for Options {
             full_res: false,
             threads: 2,
             progress: None,
+            perturbation: Perturbation::NOMINAL,
         }
     }
 }
@@ -287,6 +303,12 @@ pub fn run(
         bail!("control period dt must be in (0, 0.1] s, got {dt}");
     }
     let wall = std::time::Instant::now();
+    let pert = opts.perturbation;
+    if let Err(e) = pert.validate() {
+        bail!("{e}");
+    }
+    let scene_perturbed = scene.perturbed(&pert);
+    let scene = &scene_perturbed;
     let seed = opts.seed.unwrap_or(scene.seed);
     let duration = opts.duration.unwrap_or(scene.duration_s);
     if !(duration.is_finite() && duration > 0.0) {
@@ -294,13 +316,44 @@ pub fn run(
     }
     let n_cycles = (duration / dt).round() as u64;
     let kin_c = ArmKinematics::new(&scene.arms.camera);
+    // The grasping arm as configured (what the host computes p_g with) and as it is.
     let kin_g = ArmKinematics::new(&scene.arms.grasp);
-    let mut arm_c = SimArm::new(scene.q0_camera, &scene.robot);
-    let mut arm_g = SimArm::new(scene.q0_grasp, &scene.robot);
+    let (kin_g_true, q0_grasp) = if pert.arm_base_offset_m == [0.0; 3] {
+        (kin_g, scene.q0_grasp)
+    } else {
+        let mut mount = scene.arms.grasp;
+        for (p, d) in mount.base.p.iter_mut().zip(pert.arm_base_offset_m) {
+            *p += d;
+        }
+        let k = ArmKinematics::new(&mount);
+        // It grasped the bunch where the bunch hangs: the scene's gripper pose.
+        let q = arm::solve_pose(&k, &kin_g.fk(&scene.q0_grasp), &scene.q0_grasp).ok_or_else(
+            || {
+                anyhow::anyhow!(
+                    "arm_base_offset_m {:?}: no joints of the displaced grasping arm hold the bunch where it hangs",
+                    pert.arm_base_offset_m
+                )
+            },
+        )?;
+        (k, q)
+    };
+    let extra_q = |arm: u64| Gauss::new(rng::stream(seed, Stream::JointNoiseExtra, arm));
+    let mut arm_c = SimArm::new(scene.q0_camera, &scene.robot)
+        .with_command_delay(pert.command_latency_extra_cycles)
+        .with_extra_q_noise(pert.joint_noise_extra_rad, extra_q(0));
+    let mut arm_g = SimArm::new(q0_grasp, &scene.robot)
+        .with_command_delay(pert.command_latency_extra_cycles)
+        .with_extra_q_noise(pert.joint_noise_extra_rad, extra_q(1));
     let mut noise_c = Gauss::new(rng::stream(seed, Stream::CameraArm, 0));
     let mut noise_g = Gauss::new(rng::stream(seed, Stream::GraspArm, 0));
     let mut crop = Crop::new(&scene.stem, &scene.bunch);
-    let mut sensor = ForceSensor::new(scene.force_sensor.noise_n, seed);
+    let mut sensor = ForceSensor::new(scene.force_sensor.noise_n, seed).with_errors(
+        pert.force_bias_n,
+        pert.force_noise_extra_n,
+        seed,
+    );
+    let mount_error = hand_eye_error(&pert.hand_eye_translation_m, &pert.hand_eye_rotation_rad);
+    let mut frame_loss = FrameLoss::new(pert.dropped_frame_rate, seed);
     let wind = WindField::new(scene.wind.as_ref(), scene.leaves.len(), seed);
     let mut camera = DepthCamera::new(&scene.camera);
     camera.threads = opts.threads.max(1);
@@ -318,7 +371,7 @@ pub fn run(
     let mut last_delivered: Option<InFlight> = None;
     let mut fig2: Option<FreeSpaceView> = None;
 
-    let mut stem_state = crop.step(kin_g.fk(&arm_g.q).translation.vector, dt);
+    let mut stem_state = crop.step(kin_g_true.fk(&arm_g.q).translation.vector, dt);
     let mut rows: Vec<TraceRow> = Vec::with_capacity(n_cycles as usize + 1);
     let mut views: Vec<(String, DepthImage)> = Vec::new();
     let mut last_image: Option<DepthImage> = None;
@@ -346,10 +399,16 @@ pub fn run(
         let (q_c_m, qd_c_m) = arm_c.measure(&mut noise_c);
         let (q_g_m, qd_g_m) = arm_g.measure(&mut noise_g);
 
-        // 1. Capture.
-        if n == capture_cycle(next_frame) {
-            let geo = Geometry::new(&solids(scene, &crop, &wind, &kin_g, &arm_g.q, t));
-            let pose_true = kin_c.fk(&arm_c.q);
+        // 1. Capture (a lost frame is never rendered: nothing of it reaches anyone).
+        let due = n == capture_cycle(next_frame);
+        if due && frame_loss.as_mut().is_some_and(FrameLoss::lost) {
+            next_frame += 1;
+        } else if due {
+            let geo = Geometry::new(&solids(scene, &crop, &wind, &kin_g_true, &arm_g.q, t));
+            let pose_true = match &mount_error {
+                Some(d) => kin_c.fk(&arm_c.q) * d,
+                None => kin_c.fk(&arm_c.q),
+            };
             let img = camera.render(&geo, &pose_true, seed, next_frame, opts.full_res);
             let pose_meas = kin_c.fk(&q_c_m);
             let p_g_meas = kin_g.fk(&q_g_m).translation.vector;
@@ -459,7 +518,7 @@ pub fn run(
         // 5. World.
         arm_c.step(&last_step.qd_c, dt);
         arm_g.step(&last_step.qd_g, dt);
-        stem_state = crop.step(kin_g.fk(&arm_g.q).translation.vector, dt);
+        stem_state = crop.step(kin_g_true.fk(&arm_g.q).translation.vector, dt);
         if stem_state.torn {
             reason = Some(format!(
                 "stem torn at t = {:.3} s (tension above {:.1} N)",
@@ -629,6 +688,103 @@ mod tests {
         let a = go(5);
         assert_eq!(a, go(5));
         assert_ne!(a.0, go(6).0);
+    }
+
+    /// Records what the host tells the controller: p_c and p_g of each frame, the forces.
+    #[derive(Default)]
+    struct Recorder {
+        frames: Vec<(f64, Vec3, Vec3)>,
+        forces: Vec<[f64; 3]>,
+        q_g: Vec<[f64; 6]>,
+    }
+
+    impl Brain for Recorder {
+        fn ingest(&mut self, frame: &Frame, _t: f64) {
+            self.frames
+                .push((frame.t_capture(), frame.p_c(), frame.p_g()));
+        }
+        fn step(&mut self, m: &Meas, _t: f64) -> BrainStep {
+            self.forces.push(m.f);
+            self.q_g.push(m.q_g);
+            BrainStep {
+                phase: "reach",
+                ..Default::default()
+            }
+        }
+    }
+
+    fn record(p: Perturbation, duration: f64) -> (Recorder, Outcome) {
+        let mut b = Recorder::default();
+        let opts = Options {
+            duration: Some(duration),
+            threads: 1,
+            perturbation: p,
+            ..Default::default()
+        };
+        let out = run(&mockup(), 0.002, 0.35, 3.0, &mut b, opts).unwrap();
+        (b, out)
+    }
+
+    #[test]
+    fn a_displaced_arm_base_holds_the_bunch_where_it_hangs_and_the_host_is_not_told() {
+        let scene = mockup();
+        let (nominal, _) = record(Perturbation::NOMINAL, 0.1);
+        // 5 cm: with the scene's joints the stem (5 mm of slack, 500 N/m) would tear at once.
+        let delta = [0.03, -0.03, 0.0283];
+        let (moved, out) = record(
+            Perturbation {
+                arm_base_offset_m: delta,
+                ..Perturbation::NOMINAL
+            },
+            0.1,
+        );
+        assert!(!out.summary.stem_torn && out.summary.max_stem_tension_n == 0.0);
+        // The force sensor reads noise only, as at the nominal point.
+        for (a, b) in nominal.forces.iter().zip(&moved.forces) {
+            assert_eq!(a, b);
+        }
+        // The host computes p_g from the measured joints with the configured base: it is off by
+        // −δ from where the gripper (and the bunch) really are.
+        let kin_g = ArmKinematics::new(&scene.arms.grasp);
+        let p_true = kin_g.fk(&scene.q0_grasp).translation.vector;
+        for (_, _, p_g) in &moved.frames {
+            let e = p_g - p_true + v3(&delta);
+            assert!(e.norm() < 1e-3, "p_g off by {e:?}");
+        }
+        assert_ne!(nominal.q_g[0], moved.q_g[0], "other joints hold the bunch");
+    }
+
+    #[test]
+    fn lost_frames_and_capture_latency_change_what_reaches_the_controller() {
+        let (nominal, _) = record(Perturbation::NOMINAL, 0.5);
+        let (lossy, out) = record(
+            Perturbation {
+                dropped_frame_rate: 0.5,
+                ..Perturbation::NOMINAL
+            },
+            0.5,
+        );
+        let kept = lossy.frames.len();
+        assert!(
+            (3..=13).contains(&kept),
+            "{kept} of {}",
+            nominal.frames.len()
+        );
+        assert!(out.summary.frames as usize >= kept);
+        // The frames that arrive are the nominal ones (same capture times, same depth noise).
+        for f in &lossy.frames {
+            assert!(nominal.frames.contains(f));
+        }
+        let (late, _) = record(
+            Perturbation {
+                capture_latency_extra_s: 0.101,
+                ..Perturbation::NOMINAL
+            },
+            0.5,
+        );
+        // 67 cycles instead of 17 (0.134 s, not 0.034 s): three frames fewer arrive in 0.5 s.
+        assert_eq!(late.frames.len() + 3, nominal.frames.len());
+        assert_eq!(late.frames[..], nominal.frames[..late.frames.len()]);
     }
 
     #[test]

@@ -265,6 +265,32 @@ pub struct Expect {
     pub reason_contains: Option<String>,
 }
 
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::campaign::Perturbation;
+
+    #[test]
+    fn perturbed_scales_and_adds_the_scene_level_factors_and_nominal_changes_nothing() {
+        let s = Scene::load("mockup-vine").unwrap();
+        let n = s.perturbed(&Perturbation::NOMINAL);
+        assert_eq!(format!("{n:?}"), format!("{s:?}"));
+        let p = Perturbation {
+            depth_noise_scale: 5.0,
+            capture_latency_extra_s: 0.1,
+            stem_stiffness_scale: 2.0,
+            tear_force_scale: 0.5,
+            ..Perturbation::NOMINAL
+        };
+        let q = s.perturbed(&p);
+        assert_eq!(q.camera.noise_z2, 5.0 * s.camera.noise_z2);
+        assert!((q.camera.latency_s - (s.camera.latency_s + 0.1)).abs() < 1e-15);
+        assert_eq!(q.stem.stiffness, 2.0 * s.stem.stiffness);
+        assert_eq!(q.stem.tear_force, 0.5 * s.stem.tear_force);
+        assert_eq!(format!("{:?}", q.arms), format!("{:?}", s.arms));
+    }
+}
+
 fn finite3(v: &[f64; 3]) -> bool {
     v.iter().all(|x| x.is_finite())
 }
@@ -322,6 +348,22 @@ impl Scene {
             )
         })?;
         Scene::from_json(&text).with_context(|| format!("scene file {name_or_path}"))
+    }
+
+    /// The world of this scene with the scene-level part of a campaign perturbation (issue 10):
+    /// a noisier depth camera (`noise_z2` scaled), a later capture-to-controller delivery
+    /// (`latency_s` increased), a stiffer or softer stem, a weaker or stronger one (`stiffness`
+    /// and `tear_force` scaled). The controller's configuration does not change: it is not told.
+    /// The nominal perturbation returns the scene unchanged (×1 and +0 are exact).
+    /// The run-time parts (lost frames, noise, hand–eye and arm-base errors, force bias, command
+    /// delay) are the runner's ([`crate::sim::runner::Options::perturbation`]).
+    pub fn perturbed(&self, p: &crate::campaign::Perturbation) -> Scene {
+        let mut s = self.clone();
+        s.camera.noise_z2 *= p.depth_noise_scale;
+        s.camera.latency_s += p.capture_latency_extra_s;
+        s.stem.stiffness *= p.stem_stiffness_scale;
+        s.stem.tear_force *= p.tear_force_scale;
+        s
     }
 
     /// Checks every rule and reports all broken ones at once.
