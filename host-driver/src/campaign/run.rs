@@ -709,7 +709,7 @@ mod tests {
         )
         .unwrap();
         // Keep it small: the nominal tasks, a few sweeps and joint samples.
-        tasks.into_iter().step_by(7).take(30).collect()
+        tasks.into_iter().step_by(5).take(30).collect()
     }
 
     fn tmpdir(name: &str) -> PathBuf {

@@ -265,32 +265,6 @@ pub struct Expect {
     pub reason_contains: Option<String>,
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::campaign::Perturbation;
-
-    #[test]
-    fn perturbed_scales_and_adds_the_scene_level_factors_and_nominal_changes_nothing() {
-        let s = Scene::load("mockup-vine").unwrap();
-        let n = s.perturbed(&Perturbation::NOMINAL);
-        assert_eq!(format!("{n:?}"), format!("{s:?}"));
-        let p = Perturbation {
-            depth_noise_scale: 5.0,
-            capture_latency_extra_s: 0.1,
-            stem_stiffness_scale: 2.0,
-            tear_force_scale: 0.5,
-            ..Perturbation::NOMINAL
-        };
-        let q = s.perturbed(&p);
-        assert_eq!(q.camera.noise_z2, 5.0 * s.camera.noise_z2);
-        assert!((q.camera.latency_s - (s.camera.latency_s + 0.1)).abs() < 1e-15);
-        assert_eq!(q.stem.stiffness, 2.0 * s.stem.stiffness);
-        assert_eq!(q.stem.tear_force, 0.5 * s.stem.tear_force);
-        assert_eq!(format!("{:?}", q.arms), format!("{:?}", s.arms));
-    }
-}
-
 fn finite3(v: &[f64; 3]) -> bool {
     v.iter().all(|x| x.is_finite())
 }
@@ -519,5 +493,31 @@ impl Scene {
         } else {
             bail!("scene {:?}: {}", self.name, c.0.join("; "))
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::campaign::Perturbation;
+
+    #[test]
+    fn perturbed_scales_and_adds_the_scene_level_factors_and_nominal_changes_nothing() {
+        let s = Scene::load("mockup-vine").unwrap();
+        let n = s.perturbed(&Perturbation::NOMINAL);
+        assert_eq!(format!("{n:?}"), format!("{s:?}"));
+        let p = Perturbation {
+            depth_noise_scale: 5.0,
+            capture_latency_extra_s: 0.1,
+            stem_stiffness_scale: 2.0,
+            tear_force_scale: 0.5,
+            ..Perturbation::NOMINAL
+        };
+        let q = s.perturbed(&p);
+        assert_eq!(q.camera.noise_z2, 5.0 * s.camera.noise_z2);
+        assert!((q.camera.latency_s - (s.camera.latency_s + 0.1)).abs() < 1e-15);
+        assert_eq!(q.stem.stiffness, 2.0 * s.stem.stiffness);
+        assert_eq!(q.stem.tear_force, 0.5 * s.stem.tear_force);
+        assert_eq!(format!("{:?}", q.arms), format!("{:?}", s.arms));
     }
 }
