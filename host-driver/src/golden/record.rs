@@ -190,6 +190,7 @@ pub fn record<P: Probe>(
                             full_res: false,
                             threads: opts.threads.max(1),
                             progress: None,
+                            ..Options::default()
                         },
                     )?;
                     Ok((rec.w, outcome.summary, rec.err, rec.stem_frames))
