@@ -188,7 +188,15 @@ impl Link {
 
     /// Joints 1..=this move the capsule.
     pub fn moved_by(&self) -> usize {
-        MOVED_BY[self.index()]
+        // A match, not an index into a table: no bounds check left in release builds.
+        match self {
+            Link::Base | Link::Shoulder => 1,
+            Link::UpperArm | Link::Elbow => 2,
+            Link::Forearm => 3,
+            Link::Wrist1 => 4,
+            Link::Wrist2 => 5,
+            Link::Wrist3 | Link::Tool => 6,
+        }
     }
 }
 
@@ -203,9 +211,6 @@ const CHAIN: [(usize, usize, usize); 8] = [
     (4, 5, 4),
     (5, 6, 5),
 ];
-
-/// Number of joints (from the base) that move each capsule.
-const MOVED_BY: [usize; ARM_CAPSULES] = [1, 1, 2, 2, 3, 4, 5, 6, 6];
 
 /// One arm's kinematic frames at a joint position, world frame {0}.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -614,17 +619,21 @@ fn polish(rows: &[[f64; 12]], rhs: &[f64], lambda: &[f64], x0: &[f64; 12], x: &m
     if k == 0 {
         return;
     }
-    let set = &set[..k];
+    // `k <= POLISH_CAP` (the loop above returns first); `min` and `get` let the optimiser see
+    // it, so no index below keeps a panic path in release builds.
+    let set = set.get(..k.min(POLISH_CAP)).unwrap_or(&[]);
     let mut g = nalgebra::SMatrix::<f64, POLISH_CAP, POLISH_CAP>::identity();
     let mut r = nalgebra::SVector::<f64, POLISH_CAP>::zeros();
     for (u, &i) in set.iter().enumerate() {
         let (Some(ai), Some(bi)) = (rows.get(i), rhs.get(i)) else {
             return;
         };
-        r[u] = *bi - dot12(ai, x0);
+        if let Some(ru) = r.get_mut(u) {
+            *ru = *bi - dot12(ai, x0);
+        }
         for (v, &j) in set.iter().enumerate() {
-            if let Some(aj) = rows.get(j) {
-                g[(u, v)] = dot12(ai, aj);
+            if let (Some(aj), Some(guv)) = (rows.get(j), g.get_mut((u, v))) {
+                *guv = dot12(ai, aj);
             }
         }
     }
@@ -636,10 +645,10 @@ fn polish(rows: &[[f64; 12]], rhs: &[f64], lambda: &[f64], x0: &[f64; 12], x: &m
         return;
     }
     let mut y = *x0;
-    for (u, &i) in set.iter().enumerate() {
+    for (&i, l) in set.iter().zip(lam.iter()) {
         if let Some(ai) = rows.get(i) {
             for (yv, av) in y.iter_mut().zip(ai.iter()) {
-                *yv += lam[u] * av;
+                *yv += l * av;
             }
         }
     }
@@ -878,6 +887,9 @@ impl ClearanceMonitor {
             }
             m += 1;
         });
+        // m <= MAX_PAIRS (a row is formed only where `get_mut` found one); `min` lets the
+        // optimiser see it, so the slices below keep no panic path in release builds.
+        let m = m.min(MAX_PAIRS);
         rep.active = m as u16;
         rep.violated = violated;
         rep.stop = rep.min().distance < d_s;

@@ -302,7 +302,7 @@ impl Controller {
             }
         }
         let dt = match self.t_prev {
-            Some(tp) => (t - tp).clamp(0.0, 10.0 * dt_cfg),
+            Some(tp) => kinematics::clamp_total(t - tp, 0.0, 10.0 * dt_cfg),
             None => dt_cfg,
         };
         self.t_prev = Some(t);
@@ -314,7 +314,10 @@ impl Controller {
         let p_c: Vec3 = t_c.translation.vector;
         let r_c: Matrix3<f64> = *t_c.rotation.matrix();
         let p_g: Vec3 = t_g.translation.vector;
-        let y_g: Vec3 = t_g.rotation.matrix().column(1).into_owned();
+        // Column 1 copied entry by entry (a column view's `into_owned` keeps an iterator-length
+        // panic path in release builds).
+        let r_g = t_g.rotation.matrix();
+        let y_g = Vec3::new(r_g[(0, 1)], r_g[(1, 1)], r_g[(2, 1)]);
         let f = Vec3::new(m.f[0], m.f[1], m.f[2]);
 
         // --- safety that needs no command -------------------------------------------------

@@ -489,9 +489,25 @@ pub fn limit_accel(
         qd_prev + delta * s
     };
     for ((o, p), st) in out.iter_mut().zip(qd_prev.iter()).zip(step.iter()) {
-        *o = o.clamp(p - st, p + st);
+        *o = clamp_total(*o, p - st, p + st);
     }
     out
+}
+
+/// `x.clamp(lo, hi)` without its `lo <= hi` assertion (a panic path the optimiser cannot
+/// always remove): the same two comparisons in the same order, so the result is bit-identical
+/// to `f64::clamp` wherever that does not panic. NaN `x` stays NaN; a NaN bound compares false
+/// and is ignored; with `lo > hi` the result is `hi` (never reached by the callers, which pass
+/// ordered bounds). Bounded work: two comparisons.
+pub fn clamp_total(x: f64, lo: f64, hi: f64) -> f64 {
+    let mut x = x;
+    if x < lo {
+        x = lo;
+    }
+    if x > hi {
+        x = hi;
+    }
+    x
 }
 
 /// Bringing an arm to rest within the acceleration limit (faults): each call returns the next
@@ -555,6 +571,45 @@ mod tests {
     use super::*;
     use core::f64::consts::{FRAC_PI_2, PI};
     use nalgebra::Vector3;
+
+    /// `clamp_total` is `f64::clamp` bit for bit wherever `clamp` does not panic (ordered,
+    /// non-NaN bounds): random and IEEE-corner values, signed zeros and NaN `x` included.
+    #[test]
+    fn clamp_total_equals_f64_clamp_where_clamp_does_not_panic() {
+        let mut rng = Rng(0x5EED_C1A4);
+        let corners = [
+            0.0,
+            -0.0,
+            1.0,
+            -1.0,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::MAX,
+            -f64::MAX,
+            f64::MIN_POSITIVE * 0.5,
+            f64::NAN,
+        ];
+        let mut pick = |rng: &mut Rng| match rng.next_u64() % 4 {
+            0 => corners[(rng.next_u64() % corners.len() as u64) as usize],
+            1 => f64::from_bits(rng.next_u64()),
+            _ => rng.range(-3.0, 3.0),
+        };
+        let mut checked = 0;
+        for _ in 0..200_000 {
+            let (x, a, b) = (pick(&mut rng), pick(&mut rng), pick(&mut rng));
+            let (lo, hi) = if a <= b { (a, b) } else { (b, a) };
+            if !(lo <= hi) {
+                continue; // a NaN bound: f64::clamp panics
+            }
+            assert_eq!(
+                clamp_total(x, lo, hi).to_bits(),
+                x.clamp(lo, hi).to_bits(),
+                "{x} {lo} {hi}"
+            );
+            checked += 1;
+        }
+        assert!(checked > 100_000);
+    }
 
     /// Seeded xorshift64* generator (tests only).
     struct Rng(u64);

@@ -1,16 +1,18 @@
 //! `#[no_panic]` wrappers around the core's per-cycle functions (see Cargo.toml). The test
 //! calls each once, so that each is linked.
 //!
-//! Proven panic-free (links in release with fat LTO): `Controller::ingest_frame` (the whole
-//! perception and the pair-index build), FK, the Jacobian, DLS, `limit_speed`, `v_cr`,
-//! `PairIndex::v_cu`, `v_g`, the joint guard, the force integral, the hold timer and both
-//! filters.
+//! Proven panic-free (links in release with fat LTO): `Controller::step` (the whole control
+//! cycle) and `Controller::ingest_frame` (the whole perception and the pair-index build), and
+//! on their own: FK, the Jacobian, DLS, `limit_speed`, `limit_accel`, `clamp_total`, `v_cr`,
+//! `PairIndex::v_cu`, `v_g`, the joint guard, the force integral, the hold timer, both
+//! filters, the clearance frames, distances, damper and projection.
 //!
-//! Not yet (feature `known-panics` links them and fails): `kinematics::limit_accel` — its
-//! final `f64::clamp(p − st, p + st)` keeps `clamp`'s `min ≤ max` assertion (unreachable: p is
-//! finite and st ∈ [0, ∞], but the optimiser cannot see it; `o.max(p − st).min(p + st)` removes
-//! it) — and hence `Controller::step`, which also keeps a panic path after that fix and the same
-//! one for its `dt` clamp (`(t − tp).clamp(0, 10·dt)`), still to be located.
+//! `step` had four panic paths, found by disassembling a fat-LTO release build of a caller of
+//! `step` and following its calls to `core::panicking`: `f64::clamp`'s `min <= max` assertion
+//! (the `dt` clamp and `limit_accel`'s per-joint clamp, now `kinematics::clamp_total`), a
+//! column view's `into_owned` (nalgebra's iterator-length check, y_g in the controller), the
+//! clearance `Link::moved_by` table lookup, and the damper's slices and polish indices whose
+//! bounds the optimiser could not see. Each was replaced by code giving bit-identical results.
 
 use nalgebra::{Matrix6, Vector6};
 use no_panic::no_panic;
@@ -33,7 +35,6 @@ pub fn dls(j: &Matrix6<f64>, v: &Vector6<f64>, eps: f64, lambda_max: f64) -> Vec
     kinematics::dls(j, v, eps, lambda_max)
 }
 
-#[cfg(feature = "known-panics")]
 #[no_panic]
 pub fn step(c: &mut Controller, m: &Measurements, t: f64) -> Command {
     c.step(m, t)
@@ -75,7 +76,6 @@ pub fn limit_speed(qd: Vector6<f64>, qd_max: &[f64; 6]) -> Vector6<f64> {
     kinematics::limit_speed(qd, qd_max)
 }
 
-#[cfg(feature = "known-panics")]
 #[no_panic]
 pub fn limit_accel(qd: &Vector6<f64>, prev: &Vector6<f64>, m: &[f64; 6], dt: f64) -> Vector6<f64> {
     kinematics::limit_accel(qd, prev, m, dt)
@@ -125,4 +125,44 @@ pub fn roi_filter(
     tau: f64,
 ) -> precut_core::Vec3 {
     f.update(p, dt, tau)
+}
+
+#[no_panic]
+pub fn clamp_total(x: f64, lo: f64, hi: f64) -> f64 {
+    kinematics::clamp_total(x, lo, hi)
+}
+
+#[no_panic]
+pub fn arm_frames(k: &ArmKinematics, q: &[f64; 6]) -> precut_core::clearance::ArmFrames {
+    precut_core::clearance::ArmFrames::of(k, q)
+}
+
+#[no_panic]
+pub fn clearance_measure(
+    c: &precut_core::config::Clearance,
+    f_c: &precut_core::clearance::ArmFrames,
+    f_g: &precut_core::clearance::ArmFrames,
+) -> precut_core::clearance::ClearanceReport {
+    precut_core::clearance::measure(c, f_c, f_g)
+}
+
+#[no_panic]
+pub fn clearance_damper(
+    m: &mut precut_core::clearance::ClearanceMonitor,
+    f_c: &precut_core::clearance::ArmFrames,
+    f_g: &precut_core::clearance::ArmFrames,
+    qd_c: &mut [f64; 6],
+    qd_g: &mut [f64; 6],
+) -> precut_core::clearance::ClearanceReport {
+    m.apply_frames(f_c, f_g, qd_c, qd_g)
+}
+
+#[no_panic]
+pub fn project_half_spaces(
+    rows: &[[f64; 12]],
+    rhs: &[f64],
+    lambda: &mut [f64],
+    x: &mut [f64; 12],
+) -> bool {
+    precut_core::clearance::project_half_spaces(rows, rhs, lambda, x)
 }

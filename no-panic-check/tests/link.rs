@@ -18,9 +18,7 @@ fn wrappers_link_and_run() {
             let mut c = Box::new(Controller::new(&cfg, nalgebra::Vector3::zeros()).unwrap());
             let f = Box::new(Frame::new());
             let _ = precut_no_panic_check::ingest(&mut c, &f, 0.0);
-            #[cfg(feature = "known-panics")]
             let _ = precut_no_panic_check::step(&mut c, &Measurements::default(), 0.0);
-            let _ = Measurements::default();
             let z = nalgebra::Vector3::zeros();
             let _ =
                 precut_no_panic_check::v_cr(z, &nalgebra::Matrix3::identity(), z, &cfg.camera_arm);
@@ -29,7 +27,6 @@ fn wrappers_link_and_run() {
             let _ = precut_no_panic_check::v_g([z; 5], &cfg.grasp_arm, 0.0);
             let v = nalgebra::Vector6::zeros();
             let _ = precut_no_panic_check::limit_speed(v, &[1.0; 6]);
-            #[cfg(feature = "known-panics")]
             let _ = precut_no_panic_check::limit_accel(&v, &v, &[1.0; 6], 0.002);
             let _ = precut_no_panic_check::joint_guard(
                 &[0.0; 6], &[0.0; 6], &[-1.0; 6], &[1.0; 6], 0.1,
@@ -43,6 +40,22 @@ fn wrappers_link_and_run() {
             let _ = precut_no_panic_check::unveil_filter(&mut uf, &v, 0.002, 0.1);
             let mut rf = precut_core::reach::RoiFilter::new(z);
             let _ = precut_no_panic_check::roi_filter(&mut rf, z, 0.002, 0.5);
+            let _ = precut_no_panic_check::clamp_total(2.0, 0.0, 1.0);
+            let f_c = precut_no_panic_check::arm_frames(&k, &q);
+            let kg = ArmKinematics::new(&cfg.arms.grasp);
+            let f_g = precut_no_panic_check::arm_frames(&kg, &[0.0; 6]);
+            let _ = precut_no_panic_check::clearance_measure(&cfg.clearance, &f_c, &f_g);
+            let mut mon = Box::new(precut_core::clearance::ClearanceMonitor::new(&cfg));
+            let (mut qd_c, mut qd_g) = ([0.1; 6], [0.0; 6]);
+            let _ =
+                precut_no_panic_check::clearance_damper(&mut mon, &f_c, &f_g, &mut qd_c, &mut qd_g);
+            let mut x = [0.1; 12];
+            let _ = precut_no_panic_check::project_half_spaces(
+                &[[1.0; 12]],
+                &[0.0],
+                &mut [0.0],
+                &mut x,
+            );
         })
         .unwrap()
         .join()
