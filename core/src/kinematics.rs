@@ -589,7 +589,7 @@ mod tests {
             f64::MIN_POSITIVE * 0.5,
             f64::NAN,
         ];
-        let mut pick = |rng: &mut Rng| match rng.next_u64() % 4 {
+        let pick = |rng: &mut Rng| match rng.next_u64() % 4 {
             0 => corners[(rng.next_u64() % corners.len() as u64) as usize],
             1 => f64::from_bits(rng.next_u64()),
             _ => rng.range(-3.0, 3.0),
@@ -598,7 +598,7 @@ mod tests {
         for _ in 0..200_000 {
             let (x, a, b) = (pick(&mut rng), pick(&mut rng), pick(&mut rng));
             let (lo, hi) = if a <= b { (a, b) } else { (b, a) };
-            if !(lo <= hi) {
+            if lo.is_nan() || hi.is_nan() {
                 continue; // a NaN bound: f64::clamp panics
             }
             assert_eq!(
