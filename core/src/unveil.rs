@@ -59,6 +59,15 @@ pub const SLACK_EPS: f64 = 1e-9;
 /// index) and reports [`BuildStatus::Truncated`] with the radius it stays exact in.
 pub const PAIR_CAP: usize = 8_192;
 
+/// Length of the build's candidate buffer: twice [`PAIR_CAP`]. While candidates arrive they are
+/// appended; when the buffer is full it is sorted and cut back to its [`PAIR_CAP`] smallest
+/// (slack, j, k), whose largest becomes the threshold below which a later candidate must lie to
+/// be appended at all. Each cut discards at least [`PAIR_CAP`] entries for O(PAIR_BUF) work, so
+/// the selection costs O(1) amortised per candidate (a bounded max-heap cost O(log PAIR_CAP)
+/// per accepted candidate and was half of the build time). Only the first [`PAIR_CAP`] are kept
+/// after a build; the other half costs 128 KB.
+pub const PAIR_BUF: usize = 2 * PAIR_CAP;
+
 /// Pivots per group of the first culling level of [`PairIndex::build`] (pivots sorted along the
 /// stem's longest extent): each group culls the frame's candidates once against its central
 /// segment p_c → c_g with radius R + ρ_g, ρ_g = max ‖p_s − c_g‖ (a point p_c + λ(p_s − p_c) of a
@@ -508,7 +517,9 @@ pub struct PairIndex {
     /// Candidates (indices into `obs`) of the current pivot group and sub-group (build only).
     list1: [u32; FRAME_CAP],
     list2: [u32; FRAME_CAP],
-    pairs: [Pair; PAIR_CAP],
+    /// The kept pairs (`..n_pairs`, ≤ [`PAIR_CAP`]) in evaluation order; during a build, the
+    /// candidate buffer (see [`PAIR_BUF`]).
+    pairs: [Pair; PAIR_BUF],
     n_pairs: usize,
     /// Bucket cursors and ends of the final sort (build only).
     bucket_next: [u32; SORT_BUCKETS],
@@ -545,7 +556,7 @@ impl PairIndex {
             obs_orig: [0; FRAME_CAP],
             list1: [0; FRAME_CAP],
             list2: [0; FRAME_CAP],
-            pairs: [Pair::ZERO; PAIR_CAP],
+            pairs: [Pair::ZERO; PAIR_BUF],
             n_pairs: 0,
             bucket_next: [0; SORT_BUCKETS],
             bucket_end: [0; SORT_BUCKETS],
@@ -605,11 +616,14 @@ impl PairIndex {
     /// O(n_S log n_S) to sort the pivots along the stem; n_O squared-distance tests against the
     /// whole stem's central segment (level 0, leaving n_O' obstacles); ⌈n_S'/G₁⌉ · n_O' tests
     /// (level 1, leaving n₁ per group); ⌈n_S'/G₂⌉ · n₁ tests (level 2, leaving n₂ per
-    /// sub-group); n_S' · n₂ exact point–segment distances; each of the C candidates O(1) while
-    /// the list has room, then O(log PAIR_CAP) in a max-heap; finally an O(P + SORT_BUCKETS)
-    /// bucket sort with per-bucket insertion (≤ 24) or heap sort (≤ O(P log P)). Worst case
-    /// (every obstacle near every ray): n_O (1 + n_S/G₁ + n_S/G₂ + n_S) tests and
-    /// O(n_S · n_O · log PAIR_CAP); a lab frame tests ≈ 10⁵ pairs.
+    /// sub-group); n_S' · n₂ exact point–segment distances; each of the C candidates O(1)
+    /// (appended to the [`PAIR_BUF`] buffer, or refused against the threshold), plus at most
+    /// ⌈(C − PAIR_BUF)/PAIR_CAP⌉ + 1 cuts of the buffer, each a sort of ≤ [`PAIR_BUF`] pairs
+    /// (O(PAIR_BUF + SORT_BUCKETS) bucket sort with per-bucket insertion (≤ 24) or heap sort,
+    /// ≤ O(PAIR_BUF log PAIR_BUF)). Worst case (every obstacle near every ray):
+    /// n_O (1 + n_S/G₁ + n_S/G₂ + n_S) tests and O(n_S · n_O) candidates, i.e.
+    /// O(n_S · n_O + (n_S · n_O / PAIR_CAP) · PAIR_BUF log PAIR_BUF); a lab frame tests ≈ 10⁵
+    /// pairs.
     pub fn build(
         &mut self,
         p_c0: Vec3,
@@ -751,7 +765,9 @@ impl PairIndex {
         // Levels 1 and 2 (pivot groups and sub-groups), then each pivot's exact test.
         let keep_limit = reach + self.margin + SLACK_EPS;
         let mut len = 0usize;
-        let mut heaped = false;
+        // Set at the first cut of the candidate buffer: the largest pair kept by it.
+        let mut threshold: Option<Pair> = None;
+        let range = (-reach, self.margin + 2.0 * SLACK_EPS);
         let mut candidates = 0u64;
         let obs = &self.obs;
         let stem_buf = &self.stem;
@@ -811,18 +827,29 @@ impl PairIndex {
                                 j: j as u32,
                                 k,
                             };
-                            if len < PAIR_CAP {
-                                if let Some(x) = pairs.get_mut(len) {
-                                    *x = pair;
-                                }
-                                len += 1;
-                            } else {
-                                if !heaped {
-                                    heapify(pairs, len);
-                                    heaped = true;
-                                }
-                                heap_offer(pairs, len, pair);
+                            if threshold.is_some_and(|t| !pair.less(&t)) {
+                                // ≥ the largest of PAIR_CAP smaller pairs already kept.
+                                continue;
                             }
+                            if len >= PAIR_BUF {
+                                // Cut back to the PAIR_CAP smallest (see PAIR_BUF).
+                                sort_pairs(
+                                    pairs,
+                                    len,
+                                    range,
+                                    &mut self.bucket_next,
+                                    &mut self.bucket_end,
+                                );
+                                len = PAIR_CAP;
+                                threshold = pairs.get(PAIR_CAP - 1).copied();
+                                if threshold.is_some_and(|t| !pair.less(&t)) {
+                                    continue;
+                                }
+                            }
+                            if let Some(x) = pairs.get_mut(len) {
+                                *x = pair;
+                            }
+                            len += 1;
                         }
                     }
                 }
@@ -831,10 +858,7 @@ impl PairIndex {
             g1 = e1;
         }
         self.candidates = candidates;
-        // The largest kept slack (the heap's root) bounds what truncation may have dropped.
         let truncated = candidates > PAIR_CAP as u64;
-        let max_kept = pairs.first().map(|p| p.slack).unwrap_or(0.0);
-        let range = (-reach, self.margin + 2.0 * SLACK_EPS);
         sort_pairs(
             pairs,
             len,
@@ -842,6 +866,12 @@ impl PairIndex {
             &mut self.bucket_next,
             &mut self.bucket_end,
         );
+        let len = len.min(PAIR_CAP);
+        // The largest kept slack bounds what truncation may have dropped.
+        let max_kept = len
+            .checked_sub(1)
+            .and_then(|i| pairs.get(i))
+            .map_or(0.0, |p| p.slack);
         self.n_pairs = len;
         if truncated {
             // Every dropped pair has slack ≥ max_kept, hence contributes nothing while
@@ -1023,16 +1053,6 @@ fn group_centre(stem: &[Vec3], order: &[u16], from: usize, to: usize) -> Option<
     Some((c, rho))
 }
 
-/// Makes `heap[..len]` a max-heap by (slack, j, k). O(len).
-fn heapify(heap: &mut [Pair; PAIR_CAP], len: usize) {
-    let len = len.min(PAIR_CAP);
-    let mut i = len / 2;
-    while i > 0 {
-        i -= 1;
-        sift_down(heap, i, len);
-    }
-}
-
 /// In-place heap sort of `v` ascending by the strict order `less` (no allocation, no panic
 /// path: every index is checked). O(n log n).
 fn heap_sort_by<T: Copy>(v: &mut [T], less: impl Fn(&T, &T) -> bool) {
@@ -1084,67 +1104,18 @@ fn heap_sort_by<T: Copy>(v: &mut [T], less: impl Fn(&T, &T) -> bool) {
     }
 }
 
-/// Offers `pair` to the bounded max-heap `heap[..len]` (root = largest (slack, j, k)); returns
-/// the new length. When full, the pair replaces the root if it is smaller. O(log PAIR_CAP).
-fn heap_offer(heap: &mut [Pair; PAIR_CAP], len: usize, pair: Pair) -> usize {
-    if len < PAIR_CAP {
-        // Sift up.
-        let mut i = len;
-        if let Some(x) = heap.get_mut(i) {
-            *x = pair;
-        }
-        while i > 0 {
-            let parent = (i - 1) / 2;
-            if heap[parent].less(&heap[i]) {
-                heap.swap(parent, i);
-                i = parent;
-            } else {
-                break;
-            }
-        }
-        len + 1
-    } else {
-        if pair.less(&heap[0]) {
-            heap[0] = pair;
-            sift_down(heap, 0, len);
-        }
-        len
-    }
-}
-
-fn sift_down(heap: &mut [Pair; PAIR_CAP], mut i: usize, len: usize) {
-    let len = len.min(PAIR_CAP);
-    loop {
-        let l = 2 * i + 1;
-        if l >= len {
-            break;
-        }
-        let r = l + 1;
-        let mut big = l;
-        if r < len && heap[l].less(&heap[r]) {
-            big = r;
-        }
-        if heap[i].less(&heap[big]) {
-            heap.swap(i, big);
-            i = big;
-        } else {
-            break;
-        }
-    }
-}
-
 /// Sorts `pairs[..len]` ascending by (slack, j, k) in place: a monotone bucketing of the
 /// slacks over `range` (an in-place cycle permutation into buckets, so every inversion left is
 /// inside a bucket), then each bucket by insertion (≤ [`INSERTION_MAX`] pairs) or heap sort.
 /// Bounded work: O(len + SORT_BUCKETS) + Σ_b min(b², b log b) ≤ O(len log len).
 fn sort_pairs(
-    pairs: &mut [Pair; PAIR_CAP],
+    pairs: &mut [Pair; PAIR_BUF],
     len: usize,
     range: (f64, f64),
     next: &mut [u32; SORT_BUCKETS],
     end: &mut [u32; SORT_BUCKETS],
 ) {
-    let len = len.min(PAIR_CAP);
+    let len = len.min(PAIR_BUF);
     let (lo, hi) = range;
     let width = hi - lo;
     let scale = if width > 0.0 && width.is_finite() {

@@ -372,6 +372,66 @@ fn index_keeps_exactly_the_pairs_within_the_margin_sorted_by_slack() {
     });
 }
 
+/// The candidate buffer's cuts (PAIR_BUF, threshold) keep exactly the PAIR_CAP smallest
+/// (slack, pivot, obstacle) of every candidate, ties included (duplicated obstacles give equal
+/// slacks): against a brute-force total-order sort, for candidate counts below the capacity,
+/// between capacity and buffer, and several buffers long.
+#[test]
+fn buffer_cuts_keep_exactly_the_smallest_pairs_in_total_order() {
+    big_stack(|| {
+        let mut rng = Rng(0xBA55_0010);
+        let mut ix = Box::new(PairIndex::new());
+        let p = PAPER;
+        let margin = 0.02;
+        let p_c = Vec3::zeros();
+        let mut counts = Vec::new();
+        for (n_s, n_o, dup) in [(40, 150, 1), (100, 300, 1), (260, 520, 1), (150, 120, 4)] {
+            let stem: Vec<Vec3> = (0..n_s)
+                .map(|_| Vec3::new(0.0, 0.0, 0.5) + rng.vec(0.003))
+                .collect();
+            let base: Vec<Vec3> = (0..n_o)
+                .map(|_| {
+                    let a = rng.range(0.0, core::f64::consts::TAU);
+                    let rad = 0.05 * libm::sqrt(rng.f());
+                    Vec3::new(rad * libm::cos(a), rad * libm::sin(a), rng.range(0.1, 0.45))
+                })
+                .collect();
+            let obs: Vec<Vec3> = base
+                .iter()
+                .flat_map(|o| core::iter::repeat_n(*o, dup))
+                .collect();
+            ix.build(p_c, &stem, &obs, &p, margin);
+            let mut all: Vec<(f64, usize, usize)> = Vec::new();
+            for (j, &p_s) in stem.iter().enumerate() {
+                for (k, &p_o) in obs.iter().enumerate() {
+                    let d = point_segment_distance(p_o, p_c, p_s);
+                    if d <= p.d_a + p.d_o + margin + SLACK_EPS {
+                        all.push((d - (p.d_a + p.d_o), j, k));
+                    }
+                }
+            }
+            all.sort_by(|a, b| a.0.total_cmp(&b.0).then((a.1, a.2).cmp(&(b.1, b.2))));
+            assert_eq!(ix.candidates(), all.len() as u64, "{n_s}x{n_o}x{dup}");
+            counts.push(all.len());
+            all.truncate(PAIR_CAP);
+            let kept: Vec<(f64, usize, usize)> = ix.pairs().collect();
+            assert_eq!(
+                kept,
+                all,
+                "{n_s}x{n_o}x{dup}: {} candidates",
+                ix.candidates()
+            );
+        }
+        // The cases span every regime of the buffer.
+        assert!(counts.iter().any(|&c| c < PAIR_CAP), "{counts:?}");
+        assert!(
+            counts.iter().any(|&c| c > PAIR_CAP && c <= PAIR_BUF),
+            "{counts:?}"
+        );
+        assert!(counts.iter().any(|&c| c > 2 * PAIR_BUF), "{counts:?}");
+    });
+}
+
 #[test]
 fn truncation_keeps_the_smallest_slack_pairs_and_says_so() {
     big_stack(|| {
@@ -744,15 +804,15 @@ fn pivot_groups_keep_exactly_the_pairs_within_the_margin() {
 fn bucket_sort_of_pairs_equals_a_total_order_sort() {
     big_stack(|| {
         let mut rng = Rng(0xBA55_000C);
-        let mut pairs = Box::new([Pair::ZERO; PAIR_CAP]);
+        let mut pairs = Box::new([Pair::ZERO; PAIR_BUF]);
         let mut next = Box::new([0u32; SORT_BUCKETS]);
         let mut end = Box::new([0u32; SORT_BUCKETS]);
         let range = (-0.011, 0.02 + 2.0 * SLACK_EPS);
         for case in 0..40 {
             let len = match case % 4 {
-                0 => PAIR_CAP,
+                0 => PAIR_BUF,
                 1 => (rng.next_u64() % 100) as usize,
-                _ => (rng.next_u64() % PAIR_CAP as u64) as usize,
+                _ => (rng.next_u64() % PAIR_BUF as u64) as usize,
             };
             // Spread slacks, heavy ties (one value: a bucket far above INSERTION_MAX), the
             // range's ends.
