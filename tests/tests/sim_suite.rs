@@ -159,3 +159,55 @@ fn same_scene_and_seed_give_a_byte_identical_trace() {
     assert_eq!(a, bytes(3));
     assert_ne!(a, bytes(4));
 }
+
+/// Issue 5, item 6: in `arms-close` the camera arm's straight reach brings its elbow onto the
+/// grasping arm's upper arm. With the damper effectively off (stop and influence distances of
+/// a micrometre) the arms come within 15 mm in the first 10.5 s (13.4 mm measured); with the
+/// paper's damper they are held at `clearance_stop` (to rounding) while the reach keeps
+/// pushing, and the run stops with the clearance fault, named in the summary.
+#[test]
+fn arms_close_the_damper_holds_the_arms_apart_and_the_run_stops_with_the_clearance_reason() {
+    let scene = Scene::load("arms-close").unwrap();
+    let cfg = config(&scene);
+    let d_s = cfg.clearance.clearance_stop;
+    let opts = |d: f64| Options {
+        duration: Some(d),
+        threads: 1,
+        ..Default::default()
+    };
+    let damped = simulate(&scene, &cfg, opts(scene.duration_s))
+        .unwrap()
+        .summary;
+    assert!(!damped.reached_precut);
+    assert!(
+        damped.reason.contains("clearance"),
+        "reason: {}",
+        damped.reason
+    );
+    let held = damped.min_arm_clearance_m.unwrap();
+    assert!(
+        held >= d_s - 1e-6,
+        "arms closer than clearance_stop: {held}"
+    );
+    assert!(
+        held < d_s + 0.002,
+        "the damper did not hold them at the stop: {held}"
+    );
+    assert!(
+        damped.clearance_damped_cycles > 500,
+        "{}",
+        damped.clearance_damped_cycles
+    );
+
+    let mut off = cfg.clone();
+    off.clearance.clearance_stop = 1e-6;
+    off.clearance.clearance_influence = 2e-6;
+    off.validate().unwrap();
+    let undamped = simulate(&scene, &off, opts(10.5)).unwrap().summary;
+    assert_eq!(undamped.clearance_damped_cycles, 0);
+    let closest = undamped.min_arm_clearance_m.unwrap();
+    assert!(
+        closest < d_s - 0.005,
+        "the undamped reach is not a collision course: {closest}"
+    );
+}

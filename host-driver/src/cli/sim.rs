@@ -23,7 +23,8 @@ pub const PAPER_CONFIG: &str = include_str!("../../../fixtures/config/paper.json
 #[derive(Clone, Debug, clap::Args)]
 pub struct Args {
     /// Built-in scene name (mockup-vine, open-stem, leaf-occluded, wire-near-stem,
-    /// dense-canopy, windy-canopy, stem-hidden-start, fragile-stem) or a scene file (JSON).
+    /// dense-canopy, windy-canopy, stem-hidden-start, fragile-stem, arms-close) or a scene file
+    /// (JSON).
     #[arg(long, value_name = "NAME|FILE", default_value = "mockup-vine")]
     pub scene: String,
     /// Output folder (default: out/sim-<scene>/).

@@ -46,6 +46,10 @@ pub const BUILTIN: &[(&str, &str)] = &[
         "fragile-stem",
         include_str!("../../../fixtures/scenes/fragile-stem.json"),
     ),
+    (
+        "arms-close",
+        include_str!("../../../fixtures/scenes/arms-close.json"),
+    ),
 ];
 
 /// The whole scene.
