@@ -88,7 +88,9 @@ pub const SORT_BUCKETS: usize = 4096;
 /// Largest bucket sorted by insertion (O(b²) moves); larger ones are heap-sorted.
 const INSERTION_MAX: usize = 24;
 
-const _: () = assert!(GROUP_2 >= 1 && GROUP_1 % GROUP_2 == 0 && STEM_CAP <= u16::MAX as usize);
+const _: () = assert!(
+    GROUP_2 >= 1 && GROUP_1 / GROUP_2 * GROUP_2 == GROUP_1 && STEM_CAP <= u16::MAX as usize
+);
 
 const _: () = assert!(PAIR_CAP > 0 && PAIR_CAP <= u32::MAX as usize);
 const _: () = assert!(FRAME_CAP < u32::MAX as usize);
@@ -1022,7 +1024,8 @@ impl Seg {
     fn near(&self, q: Vec3) -> bool {
         let aq = q - self.a;
         let t = aq.dot(&self.ab) * self.inv_l2;
-        // `max`/`min` rather than `clamp`: no assertion, and NaN gives 0.
+        // `max`/`min` rather than `clamp`: no assertion (no panic path), and NaN gives 0.
+        #[allow(clippy::manual_clamp)]
         let t = t.max(0.0).min(1.0);
         let d = aq - self.ab * t;
         d.dot(&d) <= self.r2

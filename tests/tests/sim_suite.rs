@@ -199,7 +199,7 @@ fn arms_close_the_damper_holds_the_arms_apart_and_the_run_stops_with_the_clearan
         damped.clearance_damped_cycles
     );
 
-    let mut off = cfg.clone();
+    let mut off = cfg;
     off.clearance.clearance_stop = 1e-6;
     off.clearance.clearance_influence = 2e-6;
     off.validate().unwrap();

@@ -35,7 +35,7 @@ use crate::sim::camera::{
 use crate::sim::crop::{Crop, ForceSensor, StemState, WindField};
 use crate::sim::rng::{self, Gauss, Stream};
 use crate::sim::scene::Scene;
-use anyhow::{bail, Result};
+use anyhow::{bail, Context, Result};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use precut_core::cloud::Frame;
 use precut_core::kinematics::{self, ArmKinematics};
@@ -243,6 +243,73 @@ struct InFlight {
     pose_meas: Isometry3<f64>,
 }
 
+/// A frame captured but still being rendered: the image of frame k depends only on the world
+/// at its capture, and the controller needs it only `latency_s` later, so the ray casting runs
+/// on its own thread meanwhile (in parallel with the controller's cycles and the previous
+/// frame's `ingest`). Finished strictly in capture order, so the run is the same, bit for bit,
+/// as rendering in place.
+struct Rendering {
+    deliver_cycle: u64,
+    index: u64,
+    t: f64,
+    pose_true: Isometry3<f64>,
+    pose_meas: Isometry3<f64>,
+    p_g_meas: Vec3,
+    job: std::thread::JoinHandle<(DepthImage, Geometry)>,
+}
+
+/// What the captures add up to (clearances of the camera, refused points, the figures' views).
+struct CaptureLog {
+    min_clear_pts: f64,
+    min_clear_solid: f64,
+    refused: u64,
+    views: Vec<(String, DepthImage)>,
+    last_image: Option<DepthImage>,
+}
+
+impl Rendering {
+    /// Waits for the image, deprojects it into a frame from `pool` and logs the capture.
+    fn finish(
+        self,
+        camera: &DepthCamera,
+        stem_range: f64,
+        pool: &mut Vec<Box<Frame>>,
+        log: &mut CaptureLog,
+    ) -> Result<InFlight> {
+        let (img, geo) = self
+            .job
+            .join()
+            .map_err(|_| anyhow::anyhow!("frame {}: the render thread panicked", self.index))?;
+        let mut frame = pool.pop().unwrap_or_else(|| Box::new(Frame::new()));
+        frame
+            .begin(
+                self.t,
+                self.pose_meas.translation.vector,
+                self.p_g_meas,
+                stem_range,
+            )
+            .map_err(|e| anyhow::anyhow!("frame {}: {e}", self.index))?;
+        log.refused += camera.deproject_into(&img, &self.pose_meas, &mut frame) as u64;
+        let p_c_true = self.pose_true.translation.vector;
+        for p in frame.rest() {
+            log.min_clear_pts = log.min_clear_pts.min((p - p_c_true).norm());
+        }
+        log.min_clear_solid = log
+            .min_clear_solid
+            .min(geo.distance(&p_c_true, |k| k != Kind::Stem));
+        if log.views.is_empty() {
+            log.views
+                .push(("(a) start, t = 0.00 s".to_string(), img.clone()));
+        }
+        log.last_image = Some(img);
+        Ok(InFlight {
+            deliver_cycle: self.deliver_cycle,
+            frame,
+            pose_meas: self.pose_meas,
+        })
+    }
+}
+
 /// Projects world points into the decimated image of a camera at `pose` (u right, v down).
 fn project(scene: &Scene, pose: &Isometry3<f64>, p: &Vec3) -> Option<(f64, f64)> {
     let c = &scene.camera;
@@ -375,11 +442,14 @@ pub fn run(
 
     let mut stem_state = crop.step(kin_g_true.fk(&arm_g.q).translation.vector, dt);
     let mut rows: Vec<TraceRow> = Vec::with_capacity(n_cycles as usize + 1);
-    let mut views: Vec<(String, DepthImage)> = Vec::new();
-    let mut last_image: Option<DepthImage> = None;
-    let mut min_clear_pts = f64::INFINITY;
-    let mut min_clear_solid = f64::INFINITY;
-    let mut refused: u64 = 0;
+    let mut log = CaptureLog {
+        min_clear_pts: f64::INFINITY,
+        min_clear_solid: f64::INFINITY,
+        refused: 0,
+        views: Vec::new(),
+        last_image: None,
+    };
+    let mut rendering: VecDeque<Rendering> = VecDeque::new();
     let mut frames: u32 = 0;
     let mut bimanual_start: Option<f64> = None;
     let mut stem_at_bimanual: Option<u32> = None;
@@ -411,32 +481,33 @@ pub fn run(
                 Some(d) => kin_c.fk(&arm_c.q) * d,
                 None => kin_c.fk(&arm_c.q),
             };
-            let img = camera.render(&geo, &pose_true, seed, next_frame, opts.full_res);
-            let pose_meas = kin_c.fk(&q_c_m);
-            let p_g_meas = kin_g.fk(&q_g_m).translation.vector;
-            let mut frame = pool.pop().unwrap_or_else(|| Box::new(Frame::new()));
-            frame
-                .begin(t, pose_meas.translation.vector, p_g_meas, stem_range)
-                .map_err(|e| anyhow::anyhow!("frame {next_frame}: {e}"))?;
-            refused += camera.deproject_into(&img, &pose_meas, &mut frame) as u64;
-            let p_c_true = pose_true.translation.vector;
-            for p in frame.rest() {
-                min_clear_pts = min_clear_pts.min((p - p_c_true).norm());
-            }
-            min_clear_solid = min_clear_solid.min(geo.distance(&p_c_true, |k| k != Kind::Stem));
-            if views.is_empty() {
-                views.push(("(a) start, t = 0.00 s".to_string(), img.clone()));
-            }
-            last_image = Some(img);
-            in_flight.push_back(InFlight {
+            let (cam, full_res, index) = (camera.clone(), opts.full_res, next_frame);
+            let job = std::thread::Builder::new()
+                .name(format!("render-{index}"))
+                .spawn(move || {
+                    let img = cam.render(&geo, &pose_true, seed, index, full_res);
+                    (img, geo)
+                })
+                .context("cannot start a render thread")?;
+            rendering.push_back(Rendering {
                 deliver_cycle: n + latency_cycles,
-                frame,
-                pose_meas,
+                index,
+                t,
+                pose_true,
+                pose_meas: kin_c.fk(&q_c_m),
+                p_g_meas: kin_g.fk(&q_g_m).translation.vector,
+                job,
             });
             frames += 1;
             next_frame += 1;
         }
-        // 2. Delivery.
+        // 2. Delivery (a frame due now is finished first).
+        while rendering.front().is_some_and(|r| r.deliver_cycle <= n) {
+            let Some(r) = rendering.pop_front() else {
+                break;
+            };
+            in_flight.push_back(r.finish(&camera, stem_range, &mut pool, &mut log)?);
+        }
         while in_flight.front().is_some_and(|f| f.deliver_cycle <= n) {
             let Some(f) = in_flight.pop_front() else {
                 break;
@@ -462,8 +533,13 @@ pub fn run(
         if step.bimanual && bimanual_start.is_none() {
             bimanual_start = Some(t);
             stem_at_bimanual = Some(step.stem_points);
-            if let Some(img) = &last_image {
-                views.push((format!("(b) bimanual start, t = {t:.2} s"), img.clone()));
+            // The newest capture's image, whether or not it has reached the controller.
+            while let Some(r) = rendering.pop_front() {
+                in_flight.push_back(r.finish(&camera, stem_range, &mut pool, &mut log)?);
+            }
+            if let Some(img) = &log.last_image {
+                log.views
+                    .push((format!("(b) bimanual start, t = {t:.2} s"), img.clone()));
             }
             if let Some(f) = &last_delivered {
                 if let Some(ex) = brain.explain(&f.frame) {
@@ -548,6 +624,17 @@ pub fn run(
             }
         }
     }
+    // Captures the controller never received still count (clearances, refused points).
+    while let Some(r) = rendering.pop_front() {
+        r.finish(&camera, stem_range, &mut pool, &mut log)?;
+    }
+    let CaptureLog {
+        min_clear_pts,
+        min_clear_solid,
+        refused,
+        mut views,
+        last_image,
+    } = log;
     if let Some(img) = last_image {
         let t_end = rows.last().map(|r| r.t).unwrap_or(0.0);
         views.push((format!("(c) end, t = {t_end:.2} s"), img));
