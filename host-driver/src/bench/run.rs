@@ -42,16 +42,16 @@ pub const PAINT_DEPTH: usize = 4 << 20;
 
 /// Instruction-count limits of one call (callgrind, `Ir`) for the full and adversarial cases:
 /// `precut bench` fails (exit 1) when a count exceeds its limit. Each is 1.5× the count measured
-/// when the limit was set (2026-12-14, after the grouped pair culling, the bucket sort of the
-/// pairs and PAIR_CAP = 8,192; release build, paper configuration; measured: full step 488,611,
-/// full ingest 22,773,145, adversarial step 2,713,562, adversarial ingest 6,394,012,850), so a
-/// regression of more than half fails while compiler noise does not. Lower them when the core
-/// gets faster.
+/// when the limit was set (2026-12-14, after the grouped pair culling, PAIR_CAP = 8,192 and the
+/// candidate buffer cut by sorting instead of a heap; release build, paper configuration;
+/// measured: full step 488,590, full ingest 16,809,324, adversarial step 2,713,541, adversarial
+/// ingest 5,915,358,881), so a regression of more than half fails while compiler noise does
+/// not. Lower them when the core gets faster.
 pub const INSTRUCTION_LIMITS: [(Case, Call, u64); 4] = [
     (Case::Full, Call::Step, 733_000),
-    (Case::Full, Call::Ingest, 34_200_000),
+    (Case::Full, Call::Ingest, 25_200_000),
     (Case::Adversarial, Call::Step, 4_070_000),
-    (Case::Adversarial, Call::Ingest, 9_600_000_000),
+    (Case::Adversarial, Call::Ingest, 8_870_000_000),
 ];
 
 /// The limit for (case, call), if one is set.
