@@ -9,8 +9,6 @@
 //! the camera thread (rendering and perception allocate freely there), the emulators and the
 //! setup are not counted. The counter is shown to count on the same thread, in the hook.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::hint::black_box;
 use std::sync::atomic::{AtomicU64, Ordering};
 
@@ -19,42 +17,8 @@ use precut_host::rt::simworld::{self, CAMERA_HOST, GRASP_HOST};
 use precut_host::rt::source::load_config;
 use precut_host::sim::scene::Scene;
 
-struct Counting;
-
-thread_local! {
-    static ARMED: Cell<bool> = const { Cell::new(false) };
-    static EVENTS: Cell<u64> = const { Cell::new(0) };
-}
-
-fn note() {
-    let _ = ARMED.try_with(|a| {
-        if a.get() {
-            let _ = EVENTS.try_with(|e| e.set(e.get() + 1));
-        }
-    });
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        note();
-        // SAFETY: forwarding to the system allocator with the caller's layout.
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn alloc_zeroed(&self, l: Layout) -> *mut u8 {
-        note();
-        // SAFETY: as above.
-        unsafe { System.alloc_zeroed(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        // SAFETY: `p` was allocated by `System` with layout `l`.
-        unsafe { System.dealloc(p, l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        note();
-        // SAFETY: as above.
-        unsafe { System.realloc(p, l, n) }
-    }
-}
+mod common;
+use common::alloc::{self as counter, events, Counting};
 
 #[global_allocator]
 static A: Counting = Counting;
@@ -69,26 +33,22 @@ static COUNTED: AtomicU64 = AtomicU64::new(u64::MAX);
 static FRAMES_AT_ARM: AtomicU64 = AtomicU64::new(0);
 static FRAMES_AT_DISARM: AtomicU64 = AtomicU64::new(0);
 
-fn events() -> u64 {
-    EVENTS.with(|e| e.get())
-}
-
 /// Runs on the control thread at the start of every cycle.
 fn hook(m: &CycleMark) {
     if m.cycle == ARM_AT - 1 {
         // The counter counts on this thread.
-        ARMED.with(|a| a.set(true));
+        counter::arm(true);
         let before = events();
         let b = black_box(Box::new(m.cycle));
         drop(b);
         CANARY.store(events() - before, Ordering::SeqCst);
-        ARMED.with(|a| a.set(false));
+        counter::arm(false);
     } else if m.cycle == ARM_AT {
         FRAMES_AT_ARM.store(m.frames_adopted, Ordering::SeqCst);
-        EVENTS.with(|e| e.set(0));
-        ARMED.with(|a| a.set(true));
+        counter::reset();
+        counter::arm(true);
     } else if m.cycle == DISARM_AT {
-        ARMED.with(|a| a.set(false));
+        counter::arm(false);
         COUNTED.store(events(), Ordering::SeqCst);
         FRAMES_AT_DISARM.store(m.frames_adopted, Ordering::SeqCst);
     }
@@ -112,9 +72,10 @@ fn the_control_threads_cycle_allocates_nothing() {
     let s = &out.summary.run;
     assert_eq!(s.fault, None, "{:?}", s.fault_detail);
     assert!(s.cycles > DISARM_AT, "only {} cycles", s.cycles);
+    // One allocation and its free.
     assert_eq!(
         CANARY.load(Ordering::SeqCst),
-        1,
+        2,
         "the counter does not count"
     );
     let frames = FRAMES_AT_DISARM.load(Ordering::SeqCst) - FRAMES_AT_ARM.load(Ordering::SeqCst);

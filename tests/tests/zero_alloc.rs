@@ -6,8 +6,6 @@
 //! can read it) and armed only around the core calls: the test harness's own threads and the
 //! loop's bookkeeping outside the window are not counted.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::hint::black_box;
 
 use precut_core::cloud::Frame;
@@ -16,54 +14,11 @@ use precut_core::coordinate::Phase;
 use precut_host::bench::stack::on_thread;
 use precut_host::bench::synth::{Case, KinematicArms, Scene, FPS};
 
-struct Counting;
-
-thread_local! {
-    static ARMED: Cell<bool> = const { Cell::new(false) };
-    static EVENTS: Cell<u64> = const { Cell::new(0) };
-}
-
-fn note() {
-    let _ = ARMED.try_with(|a| {
-        if a.get() {
-            let _ = EVENTS.try_with(|e| e.set(e.get() + 1));
-        }
-    });
-}
-
-// SAFETY: every call is forwarded unchanged to the system allocator; the bookkeeping only
-// touches const thread-locals (no allocation, no re-entrancy).
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        note();
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        note();
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        note();
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        note();
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
+mod common;
+use common::alloc::{self as counter, counted, Counting};
 
 #[global_allocator]
 static ALLOCATOR: Counting = Counting;
-
-/// Runs `f` with the counter armed on this thread; returns its result and the number of
-/// allocator calls (alloc, alloc_zeroed, realloc, dealloc) it made.
-fn counted<R>(f: impl FnOnce() -> R) -> (R, u64) {
-    EVENTS.with(|e| e.set(0));
-    ARMED.with(|a| a.set(true));
-    let r = f();
-    ARMED.with(|a| a.set(false));
-    (r, EVENTS.with(|e| e.get()))
-}
 
 #[test]
 fn the_counter_counts() {
@@ -176,12 +131,12 @@ struct ArmedCalls {
 impl precut_host::golden::Probe for ArmedCalls {
     fn enter(&mut self) {
         self.calls += 1;
-        EVENTS.with(|e| e.set(0));
-        ARMED.with(|a| a.set(true));
+        counter::reset();
+        counter::arm(true);
     }
     fn exit(&mut self) {
-        ARMED.with(|a| a.set(false));
-        self.allocations += EVENTS.with(|e| e.get());
+        counter::arm(false);
+        self.allocations += counter::events();
     }
 }
 
