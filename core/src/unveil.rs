@@ -835,15 +835,8 @@ impl PairIndex {
                             }
                             if len >= PAIR_BUF {
                                 // Cut back to the PAIR_CAP smallest (see PAIR_BUF).
-                                sort_pairs(
-                                    pairs,
-                                    len,
-                                    range,
-                                    &mut self.bucket_next,
-                                    &mut self.bucket_end,
-                                );
+                                threshold = cut_pairs(pairs, len, range, &mut self.bucket_end);
                                 len = PAIR_CAP;
-                                threshold = pairs.get(PAIR_CAP - 1).copied();
                                 if threshold.is_some_and(|t| !pair.less(&t)) {
                                     continue;
                                 }
@@ -861,6 +854,10 @@ impl PairIndex {
         }
         self.candidates = candidates;
         let truncated = candidates > PAIR_CAP as u64;
+        if len > PAIR_CAP {
+            cut_pairs(pairs, len, range, &mut self.bucket_end);
+        }
+        let len = len.min(PAIR_CAP);
         sort_pairs(
             pairs,
             len,
@@ -868,7 +865,6 @@ impl PairIndex {
             &mut self.bucket_next,
             &mut self.bucket_end,
         );
-        let len = len.min(PAIR_CAP);
         // The largest kept slack bounds what truncation may have dropped.
         let max_kept = len
             .checked_sub(1)
@@ -1107,6 +1103,114 @@ fn heap_sort_by<T: Copy>(v: &mut [T], less: impl Fn(&T, &T) -> bool) {
     }
 }
 
+/// The monotone slack → bucket map of [`sort_pairs`] and [`cut_pairs`] over `range`: a pair in a
+/// lower bucket has a strictly smaller slack.
+#[derive(Clone, Copy)]
+struct Buckets {
+    lo: f64,
+    scale: f64,
+}
+
+impl Buckets {
+    fn new(range: (f64, f64)) -> Self {
+        let (lo, hi) = range;
+        let width = hi - lo;
+        let scale = if width > 0.0 && width.is_finite() {
+            SORT_BUCKETS as f64 / width
+        } else {
+            0.0
+        };
+        Buckets { lo, scale }
+    }
+    /// Float → int casts saturate (NaN → 0): always in 0..SORT_BUCKETS.
+    #[inline]
+    fn of(&self, p: &Pair) -> usize {
+        (((p.slack - self.lo) * self.scale) as usize).min(SORT_BUCKETS - 1)
+    }
+}
+
+/// Keeps in `pairs[..PAIR_CAP]` exactly the [`PAIR_CAP`] smallest of `pairs[..len]` by the total
+/// order (slack, j, k), in no particular order except that the largest kept is last, and returns
+/// it (the new threshold; `None` when `len` ≤ [`PAIR_CAP`], nothing cut). A histogram of the
+/// slack buckets finds the bucket b* where the count reaches [`PAIR_CAP`]; the pairs below it
+/// are all kept, those above all dropped, and only b*'s pairs are sorted to take the rest.
+///
+/// Bounded work: three passes over `len` ≤ [`PAIR_BUF`] pairs, O(SORT_BUCKETS), and a sort of
+/// one bucket (insertion ≤ [`INSERTION_MAX`], else heap sort: ≤ O(len log len) when every slack
+/// ties).
+fn cut_pairs(
+    pairs: &mut [Pair; PAIR_BUF],
+    len: usize,
+    range: (f64, f64),
+    count: &mut [u32; SORT_BUCKETS],
+) -> Option<Pair> {
+    let len = len.min(PAIR_BUF);
+    if len <= PAIR_CAP {
+        return None;
+    }
+    let bk = Buckets::new(range);
+    for c in count.iter_mut() {
+        *c = 0;
+    }
+    for p in pairs.iter().take(len) {
+        if let Some(c) = count.get_mut(bk.of(p)) {
+            *c += 1;
+        }
+    }
+    // b*: the first bucket where the running count reaches PAIR_CAP (below < PAIR_CAP ≤
+    // below + count[b*]).
+    let mut below = 0usize;
+    let mut b_star = SORT_BUCKETS - 1;
+    for (b, &c) in count.iter().enumerate() {
+        if below + c as usize >= PAIR_CAP {
+            b_star = b;
+            break;
+        }
+        below += c as usize;
+    }
+    // Keep the buckets ≤ b* (in place: the write index never passes the read index) ...
+    let mut w = 0usize;
+    for r in 0..len {
+        let Some(&x) = pairs.get(r) else {
+            break;
+        };
+        if bk.of(&x) <= b_star {
+            if let Some(d) = pairs.get_mut(w) {
+                *d = x;
+            }
+            w += 1;
+        }
+    }
+    // ... move b*'s pairs behind the others ...
+    let mut split = 0usize;
+    for r in 0..w {
+        let Some(&x) = pairs.get(r) else {
+            break;
+        };
+        if bk.of(&x) < b_star {
+            let Some(&y) = pairs.get(split) else {
+                break;
+            };
+            if let Some(d) = pairs.get_mut(split) {
+                *d = x;
+            }
+            if let Some(d) = pairs.get_mut(r) {
+                *d = y;
+            }
+            split += 1;
+        }
+    }
+    // ... and take the smallest of them.
+    if let Some(tail) = pairs.get_mut(split..w) {
+        if tail.len() <= INSERTION_MAX {
+            insertion_sort(tail);
+        } else {
+            heap_sort_by(tail, |a, b| a.less(b));
+        }
+    }
+    pairs.get(PAIR_CAP - 1).copied()
+}
+
 /// Sorts `pairs[..len]` ascending by (slack, j, k) in place: a monotone bucketing of the
 /// slacks over `range` (an in-place cycle permutation into buckets, so every inversion left is
 /// inside a bucket), then each bucket by insertion (≤ [`INSERTION_MAX`] pairs) or heap sort.
@@ -1119,15 +1223,8 @@ fn sort_pairs(
     end: &mut [u32; SORT_BUCKETS],
 ) {
     let len = len.min(PAIR_BUF);
-    let (lo, hi) = range;
-    let width = hi - lo;
-    let scale = if width > 0.0 && width.is_finite() {
-        SORT_BUCKETS as f64 / width
-    } else {
-        0.0
-    };
-    // Float → int casts saturate (NaN → 0): a monotone map into 0..SORT_BUCKETS.
-    let bucket = |p: &Pair| (((p.slack - lo) * scale) as usize).min(SORT_BUCKETS - 1);
+    let bk = Buckets::new(range);
+    let bucket = |p: &Pair| bk.of(p);
     for c in end.iter_mut() {
         *c = 0;
     }

@@ -840,3 +840,50 @@ fn bucket_sort_of_pairs_equals_a_total_order_sort() {
         }
     });
 }
+
+/// The cut keeps exactly the PAIR_CAP smallest by (slack, j, k), the largest of them last,
+/// with spread slacks, heavy ties (a boundary bucket far above INSERTION_MAX) and one value.
+#[test]
+fn cut_of_the_buffer_keeps_the_smallest_pairs_and_returns_the_largest_kept() {
+    big_stack(|| {
+        let mut rng = Rng(0xBA55_0011);
+        let mut pairs = Box::new([Pair::ZERO; PAIR_BUF]);
+        let mut count = Box::new([0u32; SORT_BUCKETS]);
+        let range = (-0.011, 0.02 + 2.0 * SLACK_EPS);
+        for case in 0..12 {
+            let len = PAIR_CAP + 1 + (rng.next_u64() % PAIR_CAP as u64) as usize;
+            let v: Vec<Pair> = (0..len)
+                .map(|_| Pair {
+                    slack: match case % 3 {
+                        0 => rng.range(range.0, range.1),
+                        1 => 0.001 * (rng.next_u64() % 3) as f64,
+                        _ => 0.004,
+                    },
+                    j: (rng.next_u64() % 50) as u32,
+                    k: (rng.next_u64() % 5000) as u32,
+                })
+                .collect();
+            for (d, s) in pairs.iter_mut().zip(&v) {
+                *d = *s;
+            }
+            let max = cut_pairs(&mut pairs, len, range, &mut count);
+            let mut want = v.clone();
+            want.sort_by(|a, b| {
+                a.slack
+                    .total_cmp(&b.slack)
+                    .then((a.j, a.k).cmp(&(b.j, b.k)))
+            });
+            want.truncate(PAIR_CAP);
+            assert_eq!(max, want.last().copied(), "case {case}");
+            let mut got = pairs[..PAIR_CAP].to_vec();
+            assert_eq!(got.last().copied(), max, "case {case}: largest not last");
+            got.sort_by(|a, b| {
+                a.slack
+                    .total_cmp(&b.slack)
+                    .then((a.j, a.k).cmp(&(b.j, b.k)))
+            });
+            assert_eq!(got, want, "case {case}");
+        }
+        assert_eq!(cut_pairs(&mut pairs, PAIR_CAP, range, &mut count), None);
+    });
+}

@@ -43,15 +43,15 @@ pub const PAINT_DEPTH: usize = 4 << 20;
 /// Instruction-count limits of one call (callgrind, `Ir`) for the full and adversarial cases:
 /// `precut bench` fails (exit 1) when a count exceeds its limit. Each is 1.5× the count measured
 /// when the limit was set (2026-12-14, after the grouped pair culling, PAIR_CAP = 8,192 and the
-/// candidate buffer cut by sorting instead of a heap; release build, paper configuration;
-/// measured: full step 488,590, full ingest 16,809,324, adversarial step 2,713,541, adversarial
-/// ingest 5,915,358,881), so a regression of more than half fails while compiler noise does
-/// not. Lower them when the core gets faster.
+/// candidate buffer cut by a bucket histogram instead of a heap; release build, paper
+/// configuration; measured: full step 488,590, full ingest 13,687,509, adversarial step
+/// 2,713,541, adversarial ingest 5,771,851,904), so a regression of more than half fails while
+/// compiler noise does not. Lower them when the core gets faster.
 pub const INSTRUCTION_LIMITS: [(Case, Call, u64); 4] = [
     (Case::Full, Call::Step, 733_000),
-    (Case::Full, Call::Ingest, 25_200_000),
+    (Case::Full, Call::Ingest, 20_530_000),
     (Case::Adversarial, Call::Step, 4_070_000),
-    (Case::Adversarial, Call::Ingest, 8_870_000_000),
+    (Case::Adversarial, Call::Ingest, 8_660_000_000),
 ];
 
 /// The limit for (case, call), if one is set.
@@ -195,8 +195,9 @@ pub fn run_case(scene: &Scene, case: Case, steps: usize, ingests: usize) -> Case
     // Every `paint_every`-th cycle is measured for stack instead of time (≈ 64 of them).
     let paint_every = (steps / 64).max(2);
     let mut spent = 0.0;
-    for k in 0..steps as u64 {
-        if spent > TIME_BUDGET_S {
+    // `steps` timed cycles: the stack-painted ones come on top (bounded by 2 × steps).
+    for k in 0..2 * steps as u64 {
+        if ns.len() >= steps || spent > TIME_BUDGET_S {
             break;
         }
         let t = k as f64 * dt;
