@@ -26,6 +26,10 @@ fn arr6(v: &Value, key: &str) -> [f64; 6] {
 /// cli_run.rs cover the streak fault).
 const STREAK: &str = "50";
 
+/// The real-time runs of this file one at a time: two at once on a 2-core machine measure the
+/// machine, not the deployment path.
+static REAL_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 fn tmp(name: &str) -> std::path::PathBuf {
     std::env::temp_dir().join(format!("precut-runsim-{}-{name}", std::process::id()))
 }
@@ -36,6 +40,7 @@ fn tmp(name: &str) -> std::path::PathBuf {
 /// loop's measurements), and the grasping arm — not commanded in the reach phase — did not move.
 #[test]
 fn a_few_seconds_move_the_emulated_arms_as_commanded() {
+    let _one = REAL_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let stats = tmp("stats.json");
     let _ = std::fs::remove_file(&stats);
     let r = precut(&[
@@ -159,6 +164,7 @@ const TIME_TOLERANCE_S: f64 = 3.0;
 /// same scene, within the simulator issue's tolerances.
 #[test]
 fn run_sim_reaches_the_precut_state_as_the_simulator_does() {
+    let _one = REAL_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let scene = Scene::load(MATCH_SCENE).unwrap();
     let cfg = config_for(&scene, None).unwrap();
     let sim = simulate(

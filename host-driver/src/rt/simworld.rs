@@ -13,11 +13,10 @@
 //! arms the watchdogs and runs the 500 Hz loop with speedj to both emulators, to the pre-cut
 //! state or the duration (default: the scene's).
 //!
-//! The emulators and the simulated camera stand for machines of their own (the arms'
-//! controllers, the camera): when permitted they take SCHED_FIFO just below the control
-//! thread's priority ([`WORLD_PRIORITY_BELOW`]; the camera one lower still, so that a render
-//! never holds up an arm's cycle), so that the host's other load (a shared
-//! machine, no RT kernel) slows neither the arms' 2 ms cycle nor the frame rate.
+//! The emulators stand for machines of their own (the arms' controllers): when permitted they
+//! take SCHED_FIFO just below the control thread's priority ([`WORLD_PRIORITY_BELOW`]), so that
+//! the host's other load (a shared machine, no RT kernel) does not slow the arms' 2 ms cycle.
+//! The simulated camera's thread stays at normal priority (see [`run`]).
 //!
 //! Nothing here holds a law: the world is the simulator's models, the controller the core's.
 
@@ -247,8 +246,10 @@ pub fn run(scene: &Scene, mut params: RunParams) -> anyhow::Result<SimRunOutcome
     params.grasp_arm = grasp_ep;
     let mut source = SimSource::new(scene.clone(), &params.config);
     source.attach_crop(world.monitor.torn.clone());
-    // Below the emulators: a 10 ms render must not hold up an arm's 2 ms cycle.
-    source.run_realtime((world_priority - 1).max(1));
+    // The camera thread (ray casting, perception, the pair index: milliseconds of CPU per frame)
+    // stays at normal priority: at SCHED_FIFO it would eat the kernel's real-time bandwidth
+    // (sched_rt_runtime_us, 95 %) on a small machine, and the throttling then freezes the
+    // control thread and the emulators for tens of ms: a watchdog trip, not a camera delay.
     let (q_c0, _, q_g0, _) = world.joints();
     let handle = std::thread::Builder::new()
         .name("precut control".into())
