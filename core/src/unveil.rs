@@ -47,17 +47,16 @@ pub const MIN_DIRECTION: f64 = 1e-12;
 /// whose terms are zero changes nothing.
 pub const SLACK_EPS: f64 = 1e-9;
 
-/// Capacity of the pair list of [`PairIndex`], set by the `step` budget: it is the per-cycle
-/// bound (one pair term, two sqrt and a log1p, ≈ 300 instructions, per evaluated pair), and
-/// 8,192 terms are ≈ 2.5M instructions, ≈ 0.3 ms on this machine — within the 500 µs WCET
-/// target (a quarter of the 2 ms period) where 32,768 took ≈ 2 ms. On seeded lab-like frames
-/// (≈ 190 pivots × 3,600 obstacles) a 5 mm margin keeps 2,500–4,500 pairs (all of them) and the
-/// default 20 mm 9,500–12,400 candidates, truncated to the 8,192 smallest slacks: still exact
-/// while the camera stays within 9–16 mm of its capture position (tested); on the simulated
-/// mock-up the count of non-exact unveiling cycles is the same as with 32,768 (17 of 14,485).
-/// A frame with more candidates keeps the smallest-slack ones (ties by pivot then obstacle
-/// index) and reports [`BuildStatus::Truncated`] with the radius it stays exact in.
-pub const PAIR_CAP: usize = 8_192;
+/// Capacity of the pair list of [`PairIndex`]: the per-cycle bound of `step` (one pair term, two
+/// sqrt and a log1p, ≈ 300 instructions, per evaluated pair: 32,768 terms ≈ 10M instructions,
+/// ≈ 1.5 ms on this machine — over the 500 µs WCET target). 8,192 would meet that target, but
+/// truncation then degrades the unveiling where leaves crowd the camera→stem rays: the simulated
+/// `windy-canopy` scene no longer reaches the pre-cut state (1,979 non-exact cycles against 43),
+/// so the capacity stays at 32,768. On seeded lab-like frames (≈ 190 pivots × 3,600 obstacles) a
+/// 5 mm margin keeps 2,500–4,500 pairs and the default 20 mm 9,500–12,400, all of them. A frame
+/// with more candidates keeps the smallest-slack ones (ties by pivot then obstacle index) and
+/// reports [`BuildStatus::Truncated`] with the radius it stays exact in.
+pub const PAIR_CAP: usize = 32_768;
 
 /// Length of the build's candidate buffer: twice [`PAIR_CAP`]. While candidates arrive they are
 /// appended; when the buffer is full it is sorted and cut back to its [`PAIR_CAP`] smallest

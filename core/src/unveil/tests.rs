@@ -385,7 +385,7 @@ fn buffer_cuts_keep_exactly_the_smallest_pairs_in_total_order() {
         let margin = 0.02;
         let p_c = Vec3::zeros();
         let mut counts = Vec::new();
-        for (n_s, n_o, dup) in [(40, 150, 1), (100, 300, 1), (260, 520, 1), (150, 120, 4)] {
+        for (n_s, n_o, dup) in [(40, 150, 1), (260, 520, 1), (640, 1150, 1), (150, 120, 4)] {
             let stem: Vec<Vec3> = (0..n_s)
                 .map(|_| Vec3::new(0.0, 0.0, 0.5) + rng.vec(0.003))
                 .collect();

@@ -42,16 +42,16 @@ pub const PAINT_DEPTH: usize = 4 << 20;
 
 /// Instruction-count limits of one call (callgrind, `Ir`) for the full and adversarial cases:
 /// `precut bench` fails (exit 1) when a count exceeds its limit. Each is 1.5× the count measured
-/// when the limit was set (2026-12-14, after the grouped pair culling, PAIR_CAP = 8,192 and the
+/// when the limit was set (2026-12-14, after the grouped pair culling, PAIR_CAP = 32,768 and the
 /// candidate buffer cut by a bucket histogram instead of a heap; release build, paper
-/// configuration; measured: full step 488,590, full ingest 13,687,509, adversarial step
-/// 2,713,541, adversarial ingest 5,771,851,904), so a regression of more than half fails while
+/// configuration; measured: full step 488,590, full ingest 19,792,260, adversarial step
+/// 10,575,221, adversarial ingest 5,856,505,463), so a regression of more than half fails while
 /// compiler noise does not. Lower them when the core gets faster.
 pub const INSTRUCTION_LIMITS: [(Case, Call, u64); 4] = [
     (Case::Full, Call::Step, 733_000),
-    (Case::Full, Call::Ingest, 20_530_000),
-    (Case::Adversarial, Call::Step, 4_070_000),
-    (Case::Adversarial, Call::Ingest, 8_660_000_000),
+    (Case::Full, Call::Ingest, 29_690_000),
+    (Case::Adversarial, Call::Step, 15_860_000),
+    (Case::Adversarial, Call::Ingest, 8_790_000_000),
 ];
 
 /// The limit for (case, call), if one is set.
