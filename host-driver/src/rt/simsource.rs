@@ -51,9 +51,6 @@ pub struct SimSource {
     pub frames_skipped: u64,
     /// Frames captured.
     pub frames: u64,
-    /// SCHED_FIFO priority the camera thread takes at its first wait (see
-    /// [`SimSource::run_realtime`]).
-    rt_priority: Option<i32>,
 }
 
 impl SimSource {
@@ -72,7 +69,6 @@ impl SimSource {
             torn: None,
             frames_skipped: 0,
             frames: 0,
-            rt_priority: None,
             scene,
         }
     }
@@ -80,13 +76,6 @@ impl SimSource {
     /// Draws the stem torn once `torn` is set (by the world's crop model).
     pub fn attach_crop(&mut self, torn: Arc<AtomicBool>) {
         self.torn = Some(torn);
-    }
-
-    /// Makes the thread that drives this source take SCHED_FIFO `priority` (if permitted):
-    /// the simulated camera stands for a device of its own, whose frame rate the host's other
-    /// load must not change. Perception (on the same thread) then runs at that priority too.
-    pub fn run_realtime(&mut self, priority: i32) {
-        self.rt_priority = Some(priority);
     }
 
     fn period(&self) -> f64 {
@@ -137,10 +126,6 @@ impl FrameSource for SimSource {
     }
 
     fn wait_until_due(&mut self, now: &dyn Fn() -> f64) {
-        if let Some(p) = self.rt_priority.take() {
-            // Best effort: without the privilege the camera runs at normal priority.
-            let _ = super::rtsetup::fifo_current_thread(p);
-        }
         let due = self.next_k as f64 * self.period();
         sleep_until(now, due, self.period());
     }
