@@ -26,6 +26,11 @@ fn arr6(v: &Value, key: &str) -> [f64; 6] {
 /// cli_run.rs cover the streak fault).
 const STREAK: &str = "50";
 
+/// The same machine's vCPU pauses also hold up the emulators' 2 ms data packages (CI once
+/// saw 20.8 ms without one, past the default 10 cycles); 50 cycles (100 ms) is what the 60 s
+/// deployment run in docs/deployment.md used. The stall fault itself is tested in cli_run.rs.
+const STALL: &str = "50";
+
 /// The real-time runs of this file one at a time: two at once on a 2-core machine measure the
 /// machine, not the deployment path.
 static REAL_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
@@ -51,6 +56,8 @@ fn a_few_seconds_move_the_emulated_arms_as_commanded() {
         "3",
         "--max-missed-streak",
         STREAK,
+        "--stall-cycles",
+        STALL,
         "--stats",
         stats.to_str().unwrap(),
     ]);
@@ -179,7 +186,15 @@ fn run_sim_reaches_the_precut_state_as_the_simulator_does() {
     .summary;
     assert!(sim.reached_precut, "{}", sim.reason);
     let r = precut_limited(
-        &["run", "--sim", MATCH_SCENE, "--max-missed-streak", STREAK],
+        &[
+            "run",
+            "--sim",
+            MATCH_SCENE,
+            "--max-missed-streak",
+            STREAK,
+            "--stall-cycles",
+            STALL,
+        ],
         MATCH_LIMIT,
     );
     assert_eq!(
