@@ -18,7 +18,10 @@
 //! i.e. when the obstacle lies within d_a + d_o of the segment p_c → p_s (for t inside the
 //! segment, p̂ is the nearest point of the segment). That distance is 1-Lipschitz in p_c (every
 //! point p_c + λ(p_s − p_c) of the segment moves by (1 − λ)‖Δp_c‖ ≤ ‖Δp_c‖), so a pair whose
-//! slack at capture, dist − (d_a + d_o), is ≥ ‖Δp_c‖ contributes exactly zero now.
+//! slack at capture, dist − (d_a + d_o), is ≥ ‖Δp_c‖ contributes exactly zero now. Since the
+//! points near the pivot barely move, [`reach_slack`] tightens that slack with the (1 − λ)
+//! factor, in closed form and still a lower bound: obstacles near the stem, where they crowd,
+//! then need a camera displacement many times their distance before they can count.
 //!
 //! Nothing here panics, allocates or emits NaN/∞: degenerate geometry (a pivot at the camera,
 //! p̂ = p_o) is guarded, r̂ is clamped below at `barrier_floor`, and a sum that overflows is
@@ -47,16 +50,16 @@ pub const MIN_DIRECTION: f64 = 1e-12;
 /// whose terms are zero changes nothing.
 pub const SLACK_EPS: f64 = 1e-9;
 
-/// Capacity of the pair list of [`PairIndex`]: the per-cycle bound of `step` (one pair term, two
-/// sqrt and a log1p, ≈ 300 instructions, per evaluated pair: 32,768 terms ≈ 10M instructions,
-/// ≈ 1.5 ms on this machine — over the 500 µs WCET target). 8,192 would meet that target, but
-/// truncation then degrades the unveiling where leaves crowd the camera→stem rays: the simulated
-/// `windy-canopy` scene no longer reaches the pre-cut state (1,979 non-exact cycles against 43),
-/// so the capacity stays at 32,768. On seeded lab-like frames (≈ 190 pivots × 3,600 obstacles) a
-/// 5 mm margin keeps 2,500–4,500 pairs and the default 20 mm 9,500–12,400, all of them. A frame
-/// with more candidates keeps the smallest-slack ones (ties by pivot then obstacle index) and
-/// reports [`BuildStatus::Truncated`] with the radius it stays exact in.
-pub const PAIR_CAP: usize = 32_768;
+/// Capacity of the pair list of [`PairIndex`]: the per-cycle bound of `step` (one ω_j,k, one
+/// sqrt and a log1p, ≈ 300 instructions with the loop, per evaluated pair: 8,192 terms ≈ 2.5M
+/// instructions, ≈ 0.3 ms on this machine). With the tight slack of [`reach_slack`] the
+/// simulated scenes keep ≈ 2,000 pairs per frame (the lab mock-up capture: 1,932 of 46,346
+/// within the plain distance bound); only `windy-canopy`'s densest frames exceed 8,192, and
+/// its run is non-exact in 189 cycles (17 at 32,768, the first cycles before any frame) and
+/// reaches the pre-cut state at the same instant. A frame with more candidates keeps the
+/// smallest-slack ones (ties by pivot then obstacle index) and reports
+/// [`BuildStatus::Truncated`] with the radius it stays exact in.
+pub const PAIR_CAP: usize = 8_192;
 
 /// Length of the build's candidate buffer: twice [`PAIR_CAP`]. While candidates arrive they are
 /// appended; when the buffer is full it is sorted and cut back to its [`PAIR_CAP`] smallest
@@ -282,38 +285,75 @@ pub fn omega_jk(p_c: Vec3, p_s: Vec3, p_o: Vec3, p: &UnveilParams) -> (Vec3, Vec
     (arm.cross(&u) / n2, p_cs)
 }
 
-/// One pair's term of eq. (12) before k_c: [S(p̄_cs) ω_j,k; ω_j,k]. The same decisions as
-/// [`omega_jk`] (t in the open interval, r̂ < d_a, the floor, the fallback direction), with the
-/// scalar factors of eqs. (9)–(10) folded into one: ω = (p̂ − p_s) × (p̂ − p_o) · s / (‖p̂ − p_o‖
-/// ‖p̂ − p_s‖²), s the gain of [`barrier_gain`] (what every cycle evaluates per kept pair; equal
-/// to `omega_jk`'s form up to rounding, tested). Bounded work: O(1), two sqrt and one log1p.
-#[inline]
-pub fn pair_term(p_c: Vec3, p_s: Vec3, p_o: Vec3, p: &UnveilParams) -> Vector6<f64> {
-    let zero = Vector6::zeros();
-    let p_cs = p_s - p_c;
-    let l = p_cs.norm();
-    if !(l >= MIN_RAY && l.is_finite()) {
-        return zero;
+/// One pivot's ray p̄_cs = p_s − p_c for the current camera position: what every pair of
+/// that pivot shares, computed once per pivot per cycle (see [`PairIndex::v_cu`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Ray {
+    /// The pivot p_s [m].
+    p_s: Vec3,
+    /// p̄_cs = p_s − p_c [m].
+    p_cs: Vec3,
+    /// ‖p̄_cs‖ [m], NaN for a ray shorter than [`MIN_RAY`] or not finite (no pair of the pivot
+    /// then passes the interval test of eq. (10): every comparison with NaN is false).
+    l: f64,
+    /// ‖p̄_cs‖² [m²].
+    l2: f64,
+}
+
+impl Ray {
+    const ZERO: Ray = Ray {
+        p_s: Vec3::new(0.0, 0.0, 0.0),
+        p_cs: Vec3::new(0.0, 0.0, 0.0),
+        l: f64::NAN,
+        l2: f64::NAN,
+    };
+
+    /// The ray from `p_c` to the pivot `p_s`. Bounded work: O(1), one sqrt.
+    #[inline]
+    fn new(p_c: Vec3, p_s: Vec3) -> Ray {
+        let p_cs = p_s - p_c;
+        let l = p_cs.norm();
+        let l = if l >= MIN_RAY && l.is_finite() {
+            l
+        } else {
+            f64::NAN
+        };
+        Ray {
+            p_s,
+            p_cs,
+            l,
+            l2: l * l,
+        }
     }
+}
+
+/// One pair's ω_j,k (eqs. 7, 9, 10), from its pivot's [`Ray`]: `None` unless t lies in the open
+/// interval (0, ‖p̄_cs‖) and r̂ < d_a. The same decisions as [`omega_jk`] (the floor, the
+/// fallback direction), with the scalar factors of eqs. (9)–(10) folded into one:
+/// ω = (p̂ − p_s) × (p̂ − p_o) · s / (‖p̂ − p_o‖ ‖p̂ − p_s‖²), s the gain of [`barrier_gain`]
+/// (equal to `omega_jk`'s form up to rounding, tested). What every cycle evaluates per kept
+/// pair. Bounded work: O(1), one sqrt, one log1p, three divisions.
+#[inline]
+fn pair_omega(p_c: Vec3, ray: &Ray, p_o: Vec3, p: &UnveilParams) -> Option<Vec3> {
     let p_co = p_o - p_c;
-    let dot = p_cs.dot(&p_co);
-    let t = dot / l;
-    // Eq. (10): only the open interval.
-    if !(t > 0.0 && t < l) {
-        return zero;
+    let dot = ray.p_cs.dot(&p_co);
+    let t = dot / ray.l;
+    // Eq. (10): only the open interval (false for a NaN `l`).
+    if !(t > 0.0 && t < ray.l) {
+        return None;
     }
     // Eq. (7), middle case.
-    let ph = p_c + p_cs * (dot / (l * l));
+    let ph = p_c + ray.p_cs * (dot / ray.l2);
     let d = ph - p_o;
     let dist = d.norm();
     let r_hat = dist - p.d_o;
     if !(r_hat < p.d_a) {
-        return zero;
+        return None;
     }
-    let arm = ph - p_s;
+    let arm = ph - ray.p_s;
     let n2 = arm.dot(&arm);
     if !(n2 > 0.0) {
-        return zero;
+        return None;
     }
     // Eq. (9), the gain s of barrier_gain as num / den.
     let r = r_hat.max(p.barrier_floor);
@@ -321,14 +361,24 @@ pub fn pair_term(p_c: Vec3, p_s: Vec3, p_o: Vec3, p: &UnveilParams) -> Vector6<f
     let den = r * (2.0 * p.d_a - r);
     let num = -2.0 * (p.d_a - r) * libm::log1p(-x * x);
     // Eqs. (9)–(10): ω = arm × u / ‖arm‖², u = s (p̂ − p_o)/‖p̂ − p_o‖.
-    let c = if dist >= MIN_DIRECTION && dist.is_finite() {
-        arm.cross(&d) * (num / (den * dist))
+    Some(if dist >= MIN_DIRECTION && dist.is_finite() {
+        arm.cross(&d) * (num / (den * dist * n2))
     } else {
-        arm.cross(&fallback_normal(p_cs)) * (num / den)
-    };
-    let w = c / n2;
-    let v = p_cs.cross(&w);
-    Vector6::new(v.x, v.y, v.z, w.x, w.y, w.z)
+        arm.cross(&fallback_normal(ray.p_cs)) * (num / (den * n2))
+    })
+}
+
+/// One pair's term of eq. (12) before k_c: [S(p̄_cs) ω_j,k; ω_j,k], ω_j,k as the cycle computes
+/// it ([`pair_omega`]; zero where that gives none). Bounded work: O(1).
+pub fn pair_term(p_c: Vec3, p_s: Vec3, p_o: Vec3, p: &UnveilParams) -> Vector6<f64> {
+    let ray = Ray::new(p_c, p_s);
+    match pair_omega(p_c, &ray, p_o, p) {
+        Some(w) => {
+            let v = ray.p_cs.cross(&w);
+            Vector6::new(v.x, v.y, v.z, w.x, w.y, w.z)
+        }
+        None => Vector6::zeros(),
+    }
 }
 
 /// Eqs. (7)–(12) by brute force, the oracle: V_cu = k_c Σ_j [S(p̄_cs_j); I] ω_s_j with
@@ -382,12 +432,138 @@ pub fn point_segment_distance(q: Vec3, a: Vec3, b: Vec3) -> f64 {
     (aq - ab * lambda).norm()
 }
 
+/// Largest sin θ of the bound in [`reach_slack`] (any θ ∈ [0, π/2] gives a valid bound; this
+/// one only keeps cos θ ≥ 0.75 so that the bound stays tight).
+const REACH_SIN_MAX: f64 = 0.5;
+
+/// Below this 1 − λ* (the obstacle's projection within 0.1 % of the ray's length from the
+/// pivot), [`reach_slack`] falls back to the plain slack: its tight bound divides by 1 − λ*,
+/// and 10³ × rounding is still far below [`SLACK_EPS`].
+const REACH_U_MIN: f64 = 1e-3;
+
+/// The pair's slack [m]: a lower bound of the smallest camera displacement ‖Δp_c‖ at which the
+/// obstacle `p_o` comes within `reach` = d_a + d_o of the segment p_c → p_s (p_c = `p_c0` +
+/// Δp_c); negative when it is within reach at `p_c0` already. A pair whose slack is ≥ ‖Δp_c‖
+/// contributes exactly zero (eqs. 9–10 need r̂ < d_a, i.e. p_o within reach of the segment).
+///
+/// The plain bound is the distance to the segment minus `reach` (the distance is 1-Lipschitz in
+/// p_c). It is tightened for obstacles towards the pivot: the segment's point at λ moves by only
+/// (1 − λ)‖Δp_c‖, so the segments of every p_c within Δ of `p_c0` sweep the union of the balls
+/// B(p_c0 + λ(p_s − p_c0), (1 − λ)Δ), and p_o comes within reach only once
+/// Δ ≥ Δ* = min_λ (f(λ) − reach)/(1 − λ), f(λ) its distance to the point at λ. With h the
+/// obstacle's distance to the line, λ* its projection and L = ‖p_s − p_c0‖,
+/// f(λ) = √(h² + (λ − λ*)²L²) ≥ h cos θ + |λ − λ*| L sin θ for every θ, and minimising that
+/// bound over λ ∈ [0, 1) in closed form gives, with a = h cos θ − reach > 0:
+/// - λ* ∈ (0, 1): Δ* ≥ min(a / (1 − λ*), a + λ* L sin θ);
+/// - λ* ≥ 1 (beyond the pivot): Δ* ≥ a + λ* L sin θ, if a + (λ* − 1) L sin θ ≥ 0;
+///
+/// and the result is the larger of that and the plain bound, less a rounding allowance.
+/// θ is chosen so that the two terms balance (λ* L sin θ ≈ (h − reach)/(1 − λ*)), with
+/// sin θ ≤ [`REACH_SIN_MAX`] and h cos θ − reach ≥ (h − reach)/2 (cos θ is taken as
+/// 1 − sin²θ ≤ √(1 − sin²θ), which the inequality allows). Tested against a brute-force
+/// minimisation of Δ* and against the worst displacements. Bounded work: O(1), ≤ 3 sqrt.
+pub fn reach_slack(p_o: Vec3, p_c0: Vec3, p_s: Vec3, reach: f64) -> f64 {
+    CaptureRay::new(p_c0, p_s).slack_below(p_o, reach, f64::INFINITY)
+}
+
+/// The ray p_c(capture) → p_s of one pivot, with what [`reach_slack`] needs of it once per
+/// pivot rather than once per pair.
+#[derive(Clone, Copy, Debug)]
+struct CaptureRay {
+    p_c0: Vec3,
+    ab: Vec3,
+    l2: f64,
+    l: f64,
+    /// Rounding allowance of the tight bound [m] (≈ 1e-16 × the coordinates, × 1/(1 − λ*)
+    /// ≤ 10³, with ample room), without the obstacle's own coordinates.
+    allowance: f64,
+}
+
+impl CaptureRay {
+    #[inline]
+    fn new(p_c0: Vec3, p_s: Vec3) -> CaptureRay {
+        let ab = p_s - p_c0;
+        let l2 = ab.dot(&ab);
+        let l = libm::sqrt(l2);
+        CaptureRay {
+            p_c0,
+            ab,
+            l2,
+            l,
+            allowance: 1e-11 * (1.0 + p_c0.amax() + l),
+        }
+    }
+
+    /// [`reach_slack`] of `p_o`, or any value > `limit` when the plain bound already exceeds
+    /// `limit` (the tight bound is ≥ the plain one, so a caller's `> limit` decision is the
+    /// same; the build skips the tightening of pairs it would refuse anyway).
+    /// Bounded work: O(1), ≤ 3 sqrt.
+    #[inline]
+    fn slack_below(&self, p_o: Vec3, reach: f64, limit: f64) -> f64 {
+        let (ab, l2, l) = (self.ab, self.l2, self.l);
+        let aq = p_o - self.p_c0;
+        if l2 == 0.0 {
+            return aq.norm() - reach;
+        }
+        if !(l2 > 0.0) {
+            // A non-finite pivot: no ray, no pair (NaN compares false everywhere).
+            return f64::NAN;
+        }
+        let lam = aq.dot(&ab) / l2;
+        let d = (aq - ab * lam.clamp(0.0, 1.0)).norm();
+        let plain = d - reach;
+        // Contributing now, behind the camera (nearest point p_c itself), not finite, or
+        // refused anyway: plain.
+        if !(plain > 0.0 && lam > 0.0 && plain.is_finite() && lam.is_finite()) || plain > limit {
+            return plain;
+        }
+        let u = 1.0 - lam;
+        // h: the distance to the line (= d for a projection inside the segment).
+        let (h, target) = if lam < 1.0 {
+            if !(u >= REACH_U_MIN) {
+                return plain;
+            }
+            (d, (d - reach) / u)
+        } else {
+            ((aq - ab * lam).norm(), f64::INFINITY)
+        };
+        if !(h > reach) {
+            return plain;
+        }
+        // Any cos² + sin² ≤ 1 gives a valid bound: sin² as chosen, cos = 1 − sin² (≤ √(1 − sin²)),
+        // sin² ≤ (h − reach)/(2h) keeping h cos − reach ≥ (h − reach)/2 > 0.
+        let t = target / (lam * l);
+        let s2 = (t * t)
+            .min(REACH_SIN_MAX * REACH_SIN_MAX)
+            .min((h - reach) / (2.0 * h));
+        let sin = libm::sqrt(s2);
+        let a = h * (1.0 - s2) - reach;
+        if !(a > 0.0) {
+            return plain;
+        }
+        let along = a + lam * l * sin;
+        let tight = if lam < 1.0 {
+            (a / u).min(along)
+        } else if a + (lam - 1.0) * l * sin >= 0.0 {
+            along
+        } else {
+            return plain;
+        };
+        let tight = tight - (self.allowance + 1e-11 * aq.amax());
+        if tight > plain {
+            tight
+        } else {
+            plain
+        }
+    }
+}
+
 /// How the last [`PairIndex::build`] went.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum BuildStatus {
     /// No build yet (or after [`PairIndex::clear`]).
     Empty,
-    /// Every pair within d_a + d_o + margin is in the list.
+    /// Every pair whose slack ([`reach_slack`]) is ≤ margin is in the list.
     Complete,
     /// More than [`PAIR_CAP`] pairs qualified: the [`PAIR_CAP`] smallest-slack ones were kept
     /// (ties by pivot then obstacle index); the index stays exact only while ‖Δp_c‖ is below
@@ -491,10 +667,11 @@ pub struct UnveilEval {
 /// non-stem point (obstacles): the pivots sorted along the stem and grouped, the obstacles culled
 /// exactly in three levels (whole stem, groups of [`GROUP_1`], sub-groups of [`GROUP_2`]: the
 /// ones within R + ρ of the level's central segment, R = d_a + d_o + margin), then the pairs
-/// whose point–segment distance is ≤ R, sorted by slack = distance − (d_a + d_o). Each cycle
-/// then sums only the prefix with slack ≤ ‖p_c(t) − p_c(capture)‖.
+/// whose slack ([`reach_slack`]: at least their point–segment distance − (d_a + d_o)) is
+/// ≤ margin, sorted by slack. Each cycle then sums only the prefix with slack
+/// ≤ ‖p_c(t) − p_c(capture)‖.
 ///
-/// Memory ≈ 2.2 MB, all inline and owned by the caller: box it once on a host (or put it in a
+/// Memory ≈ 2.1 MB, all inline and owned by the caller: box it once on a host (or put it in a
 /// `static`); never build one on a small stack.
 pub struct PairIndex {
     status: BuildStatus,
@@ -525,6 +702,10 @@ pub struct PairIndex {
     /// Bucket cursors and ends of the final sort (build only).
     bucket_next: [u32; SORT_BUCKETS],
     bucket_end: [u32; SORT_BUCKETS],
+    /// Per-cycle scratch of [`PairIndex::v_cu`]: each pivot's ray for the current p_c and its
+    /// ω_s_j (eq. 11) summed over the evaluated pairs.
+    rays: [Ray; STEM_CAP],
+    omega: [Vec3; STEM_CAP],
 }
 
 impl Default for PairIndex {
@@ -561,6 +742,8 @@ impl PairIndex {
             n_pairs: 0,
             bucket_next: [0; SORT_BUCKETS],
             bucket_end: [0; SORT_BUCKETS],
+            rays: [Ray::ZERO; STEM_CAP],
+            omega: [Vec3::new(0.0, 0.0, 0.0); STEM_CAP],
         }
     }
 
@@ -617,7 +800,7 @@ impl PairIndex {
     /// O(n_S log n_S) to sort the pivots along the stem; n_O squared-distance tests against the
     /// whole stem's central segment (level 0, leaving n_O' obstacles); ⌈n_S'/G₁⌉ · n_O' tests
     /// (level 1, leaving n₁ per group); ⌈n_S'/G₂⌉ · n₁ tests (level 2, leaving n₂ per
-    /// sub-group); n_S' · n₂ exact point–segment distances; each of the C candidates O(1)
+    /// sub-group); n_S' · n₂ exact slacks ([`reach_slack`], O(1)); each of the C candidates O(1)
     /// (appended to the [`PAIR_BUF`] buffer, or refused against the threshold), plus at most
     /// ⌈(C − PAIR_BUF)/PAIR_CAP⌉ + 1 cuts of the buffer, each a sort of ≤ [`PAIR_BUF`] pairs
     /// (O(PAIR_BUF + SORT_BUCKETS) bucket sort with per-bucket insertion (≤ 24) or heap sort,
@@ -764,7 +947,7 @@ impl PairIndex {
         }
 
         // Levels 1 and 2 (pivot groups and sub-groups), then each pivot's exact test.
-        let keep_limit = reach + self.margin + SLACK_EPS;
+        let keep_limit = self.margin + SLACK_EPS;
         let mut len = 0usize;
         // Set at the first cut of the candidate buffer: the largest pair kept by it.
         let mut threshold: Option<Pair> = None;
@@ -816,15 +999,17 @@ impl PairIndex {
                     let Some(&p_s) = stem_buf.get(j as usize) else {
                         continue;
                     };
+                    let ray = CaptureRay::new(p_c0, p_s);
                     for &k in self.list2.iter().take(n2) {
                         let Some(&p_o) = obs.get(k as usize) else {
                             continue;
                         };
-                        let dist = point_segment_distance(p_o, p_c0, p_s);
-                        if dist <= keep_limit {
+                        let limit = threshold.map_or(keep_limit, |t| t.slack.min(keep_limit));
+                        let slack = ray.slack_below(p_o, reach, limit);
+                        if slack <= keep_limit {
                             candidates += 1;
                             let pair = Pair {
-                                slack: dist - reach,
+                                slack,
                                 j: j as u32,
                                 k,
                             };
@@ -890,8 +1075,12 @@ impl PairIndex {
     /// over all kept pairs with status [`UnveilStatus::OutOfMargin`] or
     /// [`UnveilStatus::Truncated`] (the caller decides: rebuild or degrade). Never NaN/∞.
     ///
-    /// Bounded work: O(number of pairs evaluated) ≤ O([`PAIR_CAP`]) pair terms.
-    pub fn v_cu(&self, p_c_now: Vec3) -> UnveilEval {
+    /// Takes `&mut self` only for its per-cycle scratch (each pivot's ray and ω_s_j): the
+    /// result depends on the build and `p_c_now` alone.
+    ///
+    /// Bounded work: n_S rays (one sqrt each, n_S ≤ [`STEM_CAP`]), the evaluated pairs
+    /// (≤ [`PAIR_CAP`], one sqrt and one log1p each) and n_S cross products.
+    pub fn v_cu(&mut self, p_c_now: Vec3) -> UnveilEval {
         match self.status {
             BuildStatus::Empty | BuildStatus::BadInput => {
                 return UnveilEval {
@@ -924,20 +1113,43 @@ impl PairIndex {
             UnveilStatus::Exact
         };
         let limit = delta + SLACK_EPS;
-        let mut sum = Vector6::zeros();
+        // Each pivot's ray once, and its ω_s_j from zero.
+        let n_s = self.n_s.min(STEM_CAP);
+        for ((ray, w), &p_s) in self
+            .rays
+            .iter_mut()
+            .zip(self.omega.iter_mut())
+            .zip(self.stem.iter())
+            .take(n_s)
+        {
+            *ray = Ray::new(p_c_now, p_s);
+            *w = Vec3::zeros();
+        }
+        // Eq. (11): ω_s_j = Σ_k ω_j,k over the prefix, in slack order.
         let mut evaluated = 0u32;
         for pair in self.pairs.iter().take(self.n_pairs) {
             if pair.slack > limit {
                 break;
             }
-            let (Some(&p_s), Some(&p_o)) = (
-                self.stem.get(pair.j as usize),
-                self.obs.get(pair.k as usize),
-            ) else {
+            let j = pair.j as usize;
+            let (Some(ray), Some(&p_o)) = (self.rays.get(j), self.obs.get(pair.k as usize)) else {
                 continue;
             };
-            sum += pair_term(p_c_now, p_s, p_o, &self.params);
             evaluated += 1;
+            if let (Some(w), Some(acc)) = (
+                pair_omega(p_c_now, ray, p_o, &self.params),
+                self.omega.get_mut(j),
+            ) {
+                *acc += w;
+            }
+        }
+        // Eq. (12): V_cu = k_c Σ_j [S(p̄_cs_j); I] ω_s_j, pivots in index order.
+        let mut sum = Vector6::zeros();
+        for (ray, w) in self.rays.iter().zip(self.omega.iter()).take(n_s) {
+            if *w != Vec3::zeros() {
+                let v = ray.p_cs.cross(w);
+                sum += Vector6::new(v.x, v.y, v.z, w.x, w.y, w.z);
+            }
         }
         let (v_cu, fin) = finish(sum * self.params.k_c);
         UnveilEval {
@@ -963,7 +1175,10 @@ impl PairIndex {
     pub fn is_empty(&self) -> bool {
         self.n_pairs == 0
     }
-    /// Pairs that qualified at build (> [`PAIR_CAP`] means truncation).
+    /// Pairs that qualified at build (> [`PAIR_CAP`] means truncation). Exact up to the
+    /// candidate buffer's first cut; after it, a pair the cut's threshold refuses on its plain
+    /// distance bound alone is counted without its tight slack, so the count is then an upper
+    /// bound (and > [`PAIR_CAP`] either way).
     pub fn candidates(&self) -> u64 {
         self.candidates
     }

@@ -58,7 +58,7 @@ pub fn v_cr(
 }
 
 #[no_panic]
-pub fn v_cu(i: &precut_core::unveil::PairIndex, p_c: precut_core::Vec3) -> Vector6<f64> {
+pub fn v_cu(i: &mut precut_core::unveil::PairIndex, p_c: precut_core::Vec3) -> Vector6<f64> {
     i.v_cu(p_c).v_cu
 }
 

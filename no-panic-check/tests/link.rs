@@ -22,8 +22,8 @@ fn wrappers_link_and_run() {
             let z = nalgebra::Vector3::zeros();
             let _ =
                 precut_no_panic_check::v_cr(z, &nalgebra::Matrix3::identity(), z, &cfg.camera_arm);
-            let idx = Box::new(precut_core::unveil::PairIndex::new());
-            let _ = precut_no_panic_check::v_cu(&idx, z);
+            let mut idx = Box::new(precut_core::unveil::PairIndex::new());
+            let _ = precut_no_panic_check::v_cu(&mut idx, z);
             let _ = precut_no_panic_check::v_g([z; 5], &cfg.grasp_arm, 0.0);
             let v = nalgebra::Vector6::zeros();
             let _ = precut_no_panic_check::limit_speed(v, &[1.0; 6]);

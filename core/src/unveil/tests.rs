@@ -357,7 +357,7 @@ fn index_keeps_exactly_the_pairs_within_the_margin_sorted_by_slack() {
             let mut expect: Vec<(usize, usize)> = Vec::new();
             for (j, &p_s) in s.stem.iter().enumerate() {
                 for (k, &p_o) in s.obs.iter().enumerate() {
-                    if point_segment_distance(p_o, s.p_c, p_s) <= reach + margin {
+                    if reach_slack(p_o, s.p_c, p_s, reach) <= margin {
                         expect.push((j, k));
                     }
                 }
@@ -385,7 +385,8 @@ fn buffer_cuts_keep_exactly_the_smallest_pairs_in_total_order() {
         let margin = 0.02;
         let p_c = Vec3::zeros();
         let mut counts = Vec::new();
-        for (n_s, n_o, dup) in [(40, 150, 1), (260, 520, 1), (640, 1150, 1), (150, 120, 4)] {
+        // Candidate counts ≈ 2,100, 44,000, 240,000 and 12,800 (for PAIR_CAP = 8,192).
+        for (n_s, n_o, dup) in [(40, 150, 1), (260, 520, 1), (640, 1150, 1), (100, 90, 4)] {
             let stem: Vec<Vec3> = (0..n_s)
                 .map(|_| Vec3::new(0.0, 0.0, 0.5) + rng.vec(0.003))
                 .collect();
@@ -393,7 +394,7 @@ fn buffer_cuts_keep_exactly_the_smallest_pairs_in_total_order() {
                 .map(|_| {
                     let a = rng.range(0.0, core::f64::consts::TAU);
                     let rad = 0.05 * libm::sqrt(rng.f());
-                    Vec3::new(rad * libm::cos(a), rad * libm::sin(a), rng.range(0.1, 0.45))
+                    Vec3::new(rad * libm::cos(a), rad * libm::sin(a), rng.range(0.03, 0.2))
                 })
                 .collect();
             let obs: Vec<Vec3> = base
@@ -404,14 +405,19 @@ fn buffer_cuts_keep_exactly_the_smallest_pairs_in_total_order() {
             let mut all: Vec<(f64, usize, usize)> = Vec::new();
             for (j, &p_s) in stem.iter().enumerate() {
                 for (k, &p_o) in obs.iter().enumerate() {
-                    let d = point_segment_distance(p_o, p_c, p_s);
-                    if d <= p.d_a + p.d_o + margin + SLACK_EPS {
-                        all.push((d - (p.d_a + p.d_o), j, k));
+                    let sl = reach_slack(p_o, p_c, p_s, p.d_a + p.d_o);
+                    if sl <= margin + SLACK_EPS {
+                        all.push((sl, j, k));
                     }
                 }
             }
             all.sort_by(|a, b| a.0.total_cmp(&b.0).then((a.1, a.2).cmp(&(b.1, b.2))));
-            assert_eq!(ix.candidates(), all.len() as u64, "{n_s}x{n_o}x{dup}");
+            // Exact until the buffer's first cut, an upper bound after it.
+            if all.len() <= PAIR_BUF {
+                assert_eq!(ix.candidates(), all.len() as u64, "{n_s}x{n_o}x{dup}");
+            } else {
+                assert!(ix.candidates() >= all.len() as u64, "{n_s}x{n_o}x{dup}");
+            }
             counts.push(all.len());
             all.truncate(PAIR_CAP);
             let kept: Vec<(f64, usize, usize)> = ix.pairs().collect();
@@ -439,19 +445,20 @@ fn truncation_keeps_the_smallest_slack_pairs_and_says_so() {
         let mut ix = Box::new(PairIndex::new());
         let p = PAPER;
         let margin = 0.02;
-        // 400 pivots × 400 obstacles, all within reach + margin of every ray: 160,000 pairs.
+        // PAIR_CAP / 25 pivots × 400 obstacles in the camera's half of every ray: 16 × PAIR_CAP
+        // pairs.
         let p_c = Vec3::zeros();
-        let stem: Vec<Vec3> = (0..400)
+        let stem: Vec<Vec3> = (0..PAIR_CAP / 25)
             .map(|_| Vec3::new(0.0, 0.0, 0.5) + rng.vec(0.002))
             .collect();
         // Radial offsets up to 60 mm: about 1/30 of the pairs have negative slack, so the
         // PAIR_CAP smallest include every pair that contributes at the capture position,
-        // while about a quarter (≈ 40,000) are candidates.
+        // while about a sixth (≈ 2.6 × PAIR_CAP) are candidates.
         let obs: Vec<Vec3> = (0..400)
             .map(|_| {
                 let a = rng.range(0.0, core::f64::consts::TAU);
                 let rad = 0.06 * libm::sqrt(rng.f());
-                Vec3::new(rad * libm::cos(a), rad * libm::sin(a), rng.range(0.1, 0.4))
+                Vec3::new(rad * libm::cos(a), rad * libm::sin(a), rng.range(0.03, 0.2))
             })
             .collect();
         let st = ix.build(p_c, &stem, &obs, &p, margin);
@@ -461,9 +468,9 @@ fn truncation_keeps_the_smallest_slack_pairs_and_says_so() {
         let mut all: Vec<f64> = Vec::new();
         for &p_s in &stem {
             for &p_o in &obs {
-                let d = point_segment_distance(p_o, p_c, p_s);
-                if d <= p.d_a + p.d_o + margin {
-                    all.push(d - (p.d_a + p.d_o));
+                let sl = reach_slack(p_o, p_c, p_s, p.d_a + p.d_o);
+                if sl <= margin {
+                    all.push(sl);
                 }
             }
         }
@@ -782,7 +789,7 @@ fn pivot_groups_keep_exactly_the_pairs_within_the_margin() {
             let mut expect: Vec<(usize, usize)> = Vec::new();
             for (j, &p_s) in s.stem.iter().enumerate() {
                 for (k, &p_o) in s.obs.iter().enumerate() {
-                    if point_segment_distance(p_o, s.p_c, p_s) <= reach + margin + SLACK_EPS {
+                    if reach_slack(p_o, s.p_c, p_s, reach) <= margin + SLACK_EPS {
                         expect.push((j, k));
                     }
                 }
@@ -886,4 +893,94 @@ fn cut_of_the_buffer_keeps_the_smallest_pairs_and_returns_the_largest_kept() {
         }
         assert_eq!(cut_pairs(&mut pairs, PAIR_CAP, range, &mut count), None);
     });
+}
+
+/// Δ* = min over λ ∈ [0, 1) of (f(λ) − reach)/(1 − λ), f(λ) = ‖p_o − (p_c + λ(p_s − p_c))‖:
+/// the smallest camera displacement that brings p_o within reach of the segment, by a dense
+/// grid over λ refined by golden-section search (the oracle of [`reach_slack`]).
+fn reach_oracle(p_o: Vec3, p_c: Vec3, p_s: Vec3, reach: f64) -> (f64, f64) {
+    let g = |lam: f64| ((p_o - (p_c + (p_s - p_c) * lam)).norm() - reach) / (1.0 - lam);
+    let n = 4000;
+    let mut best = (g(0.0), 0.0);
+    for i in 1..n {
+        let lam = i as f64 / n as f64;
+        let v = g(lam);
+        if v < best.0 {
+            best = (v, lam);
+        }
+    }
+    // Refine around the best grid point.
+    let (mut a, mut b) = (
+        (best.1 - 1.0 / n as f64).max(0.0),
+        (best.1 + 1.0 / n as f64).min(1.0 - 1e-12),
+    );
+    for _ in 0..100 {
+        let m1 = a + (b - a) * 0.382;
+        let m2 = a + (b - a) * 0.618;
+        if g(m1) < g(m2) {
+            b = m2;
+        } else {
+            a = m1;
+        }
+    }
+    let lam = 0.5 * (a + b);
+    if g(lam) < best.0 {
+        best = (g(lam), lam);
+    }
+    best
+}
+
+/// The slack of a pair is a valid bound (never above the true Δ*, so no contributing pair is
+/// ever left out of a cycle's prefix), no looser than the plain distance bound, and much
+/// tighter where the obstacle is near the pivot; and the worst displacement of that size
+/// (each segment point pushed straight at p_o) does not bring the obstacle within reach.
+#[test]
+fn reach_slack_is_a_valid_and_tight_bound() {
+    let mut rng = Rng(0xBA55_000C);
+    let reach = PAPER.d_a + PAPER.d_o;
+    let mut tighter = 0;
+    for case in 0..20_000 {
+        let p_c = rng.vec(0.5);
+        let p_s = p_c + rng.unit() * rng.range(0.05, 0.7);
+        let lam = match case % 5 {
+            0 => rng.range(-0.2, 0.1),
+            1 => rng.range(0.95, 1.2),
+            _ => rng.range(0.0, 1.0),
+        };
+        let off = rng.range(0.0, 0.06);
+        let p_o = p_c + (p_s - p_c) * lam + rng.unit() * off;
+        let sl = reach_slack(p_o, p_c, p_s, reach);
+        let plain = point_segment_distance(p_o, p_c, p_s) - reach;
+        assert!(sl >= plain, "case {case}: {sl} < plain {plain}");
+        if plain <= 0.0 {
+            assert_eq!(sl, plain);
+            continue;
+        }
+        let (truth, lam_w) = reach_oracle(p_o, p_c, p_s, reach);
+        assert!(
+            sl <= truth + 1e-12,
+            "case {case}: slack {sl} above the true Δ* {truth} (λ {lam_w})"
+        );
+        if sl > 1.5 * plain {
+            tighter += 1;
+        }
+        // The worst displacements of size just below the slack, at many λ: the point of the
+        // segment at λ moves by (1 − λ) Δ straight towards p_o.
+        let d = sl * (1.0 - 1e-9);
+        for i in 0..50 {
+            let l = i as f64 / 50.0;
+            let q = p_c + (p_s - p_c) * l;
+            let dir = (p_o - q).normalize();
+            if !dir.iter().all(|x| x.is_finite()) {
+                continue;
+            }
+            let p_c2 = p_c + dir * d;
+            let dist = point_segment_distance(p_o, p_c2, p_s);
+            assert!(
+                dist >= reach - 1e-12,
+                "case {case}: displaced by {d} at λ {l}, distance {dist} < reach"
+            );
+        }
+    }
+    assert!(tighter > 5000, "{tighter}");
 }
