@@ -274,8 +274,11 @@ impl Controller {
     /// eq. (1) per arm with DLS, joint speed and acceleration limits, and the faults.
     ///
     /// Bounded work: two UR5e FK + Jacobian evaluations, two 6×6 DLS solves (fixed-iteration
-    /// eigen-solver), the unveiling sum over the pair-index prefix (≤ the pair capacity), and
-    /// O(1) for the rest.
+    /// eigen-solver), the unveiling sum over the pair-index prefix (≤ [`PAIR_CAP`] pair terms,
+    /// plus one ray and one cross product per pivot, ≤ [`STEM_CAP`]), and O(1) for the rest.
+    ///
+    /// [`PAIR_CAP`]: crate::unveil::PAIR_CAP
+    /// [`STEM_CAP`]: crate::cloud::STEM_CAP
     pub fn step(&mut self, m: &Measurements, t: f64) -> Command {
         let dt_cfg = self.cfg.joint_space.dt;
         // --- validation at the boundary ---------------------------------------------------

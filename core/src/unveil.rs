@@ -53,7 +53,7 @@ pub const SLACK_EPS: f64 = 1e-9;
 /// Capacity of the pair list of [`PairIndex`]: the per-cycle bound of `step` (one ω_j,k, one
 /// sqrt and a log1p, ≈ 300 instructions with the loop, per evaluated pair: 8,192 terms ≈ 2.5M
 /// instructions, ≈ 0.3 ms on this machine). With the tight slack of [`reach_slack`] the
-/// simulated scenes keep ≈ 2,000 pairs per frame (the lab mock-up capture: 1,932 of 46,346
+/// simulated scenes keep ≈ 2,000 pairs per frame (the lab mock-up capture: 1,956 of 46,346
 /// within the plain distance bound); only `windy-canopy`'s densest frames exceed 8,192, and
 /// its run is non-exact in 189 cycles (17 at 32,768, the first cycles before any frame) and
 /// reaches the pre-cut state at the same instant. A frame with more candidates keeps the
