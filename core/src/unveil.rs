@@ -514,7 +514,10 @@ impl CaptureRay {
         let plain = d - reach;
         // Contributing now, behind the camera (nearest point p_c itself), not finite, or
         // refused anyway: plain.
-        if !(plain > 0.0 && lam > 0.0 && plain.is_finite() && lam.is_finite()) || plain > limit {
+        if !(plain > 0.0) || plain > limit {
+            return plain;
+        }
+        if !(lam > 0.0 && plain.is_finite() && lam.is_finite()) {
             return plain;
         }
         let u = 1.0 - lam;
@@ -949,8 +952,10 @@ impl PairIndex {
         // Levels 1 and 2 (pivot groups and sub-groups), then each pivot's exact test.
         let keep_limit = self.margin + SLACK_EPS;
         let mut len = 0usize;
-        // Set at the first cut of the candidate buffer: the largest pair kept by it.
+        // Set at the first cut of the candidate buffer: the largest pair kept by it; `limit`
+        // is its slack (or the margin's), what the slacks are first compared with.
         let mut threshold: Option<Pair> = None;
+        let mut limit = keep_limit;
         let range = (-reach, self.margin + 2.0 * SLACK_EPS);
         let mut candidates = 0u64;
         let obs = &self.obs;
@@ -1004,32 +1009,37 @@ impl PairIndex {
                         let Some(&p_o) = obs.get(k as usize) else {
                             continue;
                         };
-                        let limit = threshold.map_or(keep_limit, |t| t.slack.min(keep_limit));
                         let slack = ray.slack_below(p_o, reach, limit);
-                        if slack <= keep_limit {
-                            candidates += 1;
-                            let pair = Pair {
-                                slack,
-                                j: j as u32,
-                                k,
-                            };
+                        if !(slack <= keep_limit) {
+                            continue;
+                        }
+                        candidates += 1;
+                        if slack > limit {
+                            // > the threshold's slack: refused without the total order.
+                            continue;
+                        }
+                        let pair = Pair {
+                            slack,
+                            j: j as u32,
+                            k,
+                        };
+                        if threshold.is_some_and(|t| !pair.less(&t)) {
+                            // ≥ the largest of PAIR_CAP smaller pairs already kept.
+                            continue;
+                        }
+                        if len >= PAIR_BUF {
+                            // Cut back to the PAIR_CAP smallest (see PAIR_BUF).
+                            threshold = cut_pairs(pairs, len, range, &mut self.bucket_end);
+                            limit = threshold.map_or(keep_limit, |t| t.slack.min(keep_limit));
+                            len = PAIR_CAP;
                             if threshold.is_some_and(|t| !pair.less(&t)) {
-                                // ≥ the largest of PAIR_CAP smaller pairs already kept.
                                 continue;
                             }
-                            if len >= PAIR_BUF {
-                                // Cut back to the PAIR_CAP smallest (see PAIR_BUF).
-                                threshold = cut_pairs(pairs, len, range, &mut self.bucket_end);
-                                len = PAIR_CAP;
-                                if threshold.is_some_and(|t| !pair.less(&t)) {
-                                    continue;
-                                }
-                            }
-                            if let Some(x) = pairs.get_mut(len) {
-                                *x = pair;
-                            }
-                            len += 1;
                         }
+                        if let Some(x) = pairs.get_mut(len) {
+                            *x = pair;
+                        }
+                        len += 1;
                     }
                 }
                 g2 = e2;
