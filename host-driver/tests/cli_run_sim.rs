@@ -31,6 +31,11 @@ const STREAK: &str = "50";
 /// deployment run in docs/deployment.md used. The stall fault itself is tested in cli_run.rs.
 const STALL: &str = "50";
 
+/// And the emulators' RTDE watchdog: at the default 20 Hz a 50 ms pause of the whole VM trips
+/// it before the stall check above can; 5 Hz (200 ms) keeps the order stall → watchdog. The
+/// watchdog itself is tested in cli_run.rs and the emulator's tests.
+const WATCHDOG_HZ: &str = "5";
+
 /// The real-time runs of this file one at a time: two at once on a 2-core machine measure the
 /// machine, not the deployment path.
 static REAL_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
@@ -58,6 +63,8 @@ fn a_few_seconds_move_the_emulated_arms_as_commanded() {
         STREAK,
         "--stall-cycles",
         STALL,
+        "--watchdog-hz",
+        WATCHDOG_HZ,
         "--stats",
         stats.to_str().unwrap(),
     ]);
@@ -194,6 +201,8 @@ fn run_sim_reaches_the_precut_state_as_the_simulator_does() {
             STREAK,
             "--stall-cycles",
             STALL,
+            "--watchdog-hz",
+            WATCHDOG_HZ,
         ],
         MATCH_LIMIT,
     );
