@@ -970,17 +970,7 @@ impl PairIndex {
                 continue;
             };
             let seg1 = Seg::new(p_c0, c1, big_r + rho1 + tol);
-            let mut n1 = 0usize;
-            for k in 0..n_kept {
-                if let Some(&p_o) = obs.get(k) {
-                    if seg1.near(p_o) {
-                        if let Some(x) = self.list1.get_mut(n1) {
-                            *x = k as u32;
-                        }
-                        n1 += 1;
-                    }
-                }
-            }
+            let n1 = seg1.cull(obs, 0..n_kept as u32, &mut self.list1);
             let mut g2 = g1;
             while g2 < e1 {
                 let e2 = (g2 + GROUP_2).min(e1);
@@ -989,17 +979,7 @@ impl PairIndex {
                     continue;
                 };
                 let seg2 = Seg::new(p_c0, c2, big_r + rho2 + tol);
-                let mut n2 = 0usize;
-                for &k in self.list1.iter().take(n1) {
-                    if let Some(&p_o) = obs.get(k as usize) {
-                        if seg2.near(p_o) {
-                            if let Some(x) = self.list2.get_mut(n2) {
-                                *x = k;
-                            }
-                            n2 += 1;
-                        }
-                    }
-                }
+                let n2 = seg2.cull(obs, self.list1.iter().take(n1).copied(), &mut self.list2);
                 for &j in order.iter().take(e2).skip(g2) {
                     let Some(&p_s) = stem_buf.get(j as usize) else {
                         continue;
@@ -1123,6 +1103,20 @@ impl PairIndex {
             UnveilStatus::Exact
         };
         let limit = delta + SLACK_EPS;
+        if self
+            .pairs
+            .iter()
+            .take(self.n_pairs)
+            .next()
+            .is_none_or(|p| p.slack > limit)
+        {
+            // No pair in the prefix: V_cu = 0 without touching the pivots.
+            return UnveilEval {
+                v_cu: Vector6::zeros(),
+                status,
+                evaluated: 0,
+            };
+        }
         // Each pivot's ray once, and its ω_s_j from zero.
         let n_s = self.n_s.min(STEM_CAP);
         for ((ray, w), &p_s) in self
@@ -1249,6 +1243,21 @@ impl Seg {
         let t = t.max(0.0).min(1.0);
         let d = aq - self.ab * t;
         d.dot(&d) <= self.r2
+    }
+
+    /// Writes to `out`, in order, the obstacle indices of `from` that are [`Seg::near`];
+    /// returns how many there are. Bounded work: O(number of indices in `from`).
+    fn cull(&self, obs: &[Vec3], from: impl Iterator<Item = u32>, out: &mut [u32]) -> usize {
+        let mut n = 0usize;
+        for k in from {
+            if obs.get(k as usize).is_some_and(|&p_o| self.near(p_o)) {
+                if let Some(x) = out.get_mut(n) {
+                    *x = k;
+                }
+                n += 1;
+            }
+        }
+        n
     }
 }
 

@@ -27,28 +27,7 @@ const PERTURB: &str = r#"{
 
 /// Every factor at one level that acts within 2 s of simulated time where it can, on the
 /// mock-up; 4 nominal seeds on two scenes and 2 joint samples each: 24 tasks of 2 s.
-const PERTURB_REAL: &str = r#"{
-  "scenes": ["mockup-vine", "open-stem"],
-  "seeds": 4,
-  "sweep_seeds": 1,
-  "sweep_scenes": ["mockup-vine"],
-  "duration_s": 2.0,
-  "joint": { "samples": 2, "seed": 11 },
-  "factors": {
-    "depth_noise_scale": [10],
-    "capture_latency_extra_s": [0.1],
-    "dropped_frame_rate": [0.5],
-    "joint_noise_extra_rad": [0.003],
-    "hand_eye_translation_m": [0.02],
-    "hand_eye_rotation_rad": [0.05],
-    "arm_base_offset_m": [0.02],
-    "force_bias_n": [1.0],
-    "force_noise_extra_n": [0.5],
-    "stem_stiffness_scale": [2],
-    "tear_force_scale": [0.5],
-    "command_latency_extra_cycles": [5]
-  }
-}"#;
+const PERTURB_REAL: &str = include_str!("../../fixtures/campaign/every-factor-2s.json");
 
 fn tmp(tag: &str) -> PathBuf {
     use std::sync::atomic::{AtomicU64, Ordering};
@@ -260,16 +239,7 @@ fn sigint_then_rerun_completes_with_no_task_lost_or_run_twice() {
         .spawn()
         .unwrap();
     // Interrupt once some results are in (44 tasks × 150 ms / 2 jobs ≈ 3.3 s in all).
-    let start = Instant::now();
-    while results(&out).len() < 4 && start.elapsed() < Duration::from_secs(60) {
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    let kill = Command::new("kill")
-        .args(["-INT", &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(kill.success());
-    let first = wait_limited(child, Duration::from_secs(60));
+    let first = interrupt_after(child, &out, 4);
     assert_eq!(first.status.code(), Some(130), "{first:?}");
     let stats: serde_json::Value = serde_json::from_slice(&first.stdout).unwrap();
     assert_eq!(stats["interrupted"], true);

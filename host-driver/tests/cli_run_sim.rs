@@ -20,21 +20,32 @@ fn arr6(v: &Value, key: &str) -> [f64; 6] {
     std::array::from_fn(|i| a[i].as_f64().unwrap())
 }
 
-/// This machine is a shared 2-core VM without an RT kernel: its vCPUs are descheduled for up
-/// to ~10 ms at times, which the default streak limit (5 missed deadlines) would stop the run
-/// for. These tests are about the arms and the outcome, not deadlines (the fault tests in
-/// cli_run.rs cover the streak fault).
-const STREAK: &str = "50";
+/// The limits of the real-time `--sim` runs of this file on a shared 2-core VM without an RT
+/// kernel; these tests are about the arms and the outcome, not deadlines (the streak, stall and
+/// watchdog faults are tested in cli_run.rs and the emulator's tests):
+/// - its vCPUs are descheduled for up to ~10 ms at times, which the default streak limit (5
+///   missed deadlines) would stop the run for: 50;
+/// - the same pauses hold up the emulators' 2 ms data packages (CI once saw 20.8 ms without
+///   one, past the default 10 cycles): 50 cycles (100 ms), as the 60 s deployment run in
+///   docs/deployment.md used;
+/// - at the default 20 Hz a 50 ms pause of the whole VM trips the emulators' RTDE watchdog
+///   before the stall check can; 5 Hz (200 ms) keeps the order stall → watchdog.
+const LOADED_VM: [&str; 6] = [
+    "--max-missed-streak",
+    "50",
+    "--stall-cycles",
+    "50",
+    "--watchdog-hz",
+    "5",
+];
 
-/// The same machine's vCPU pauses also hold up the emulators' 2 ms data packages (CI once
-/// saw 20.8 ms without one, past the default 10 cycles); 50 cycles (100 ms) is what the 60 s
-/// deployment run in docs/deployment.md used. The stall fault itself is tested in cli_run.rs.
-const STALL: &str = "50";
-
-/// And the emulators' RTDE watchdog: at the default 20 Hz a 50 ms pause of the whole VM trips
-/// it before the stall check above can; 5 Hz (200 ms) keeps the order stall → watchdog. The
-/// watchdog itself is tested in cli_run.rs and the emulator's tests.
-const WATCHDOG_HZ: &str = "5";
+/// `precut run --sim SCENE` with [`LOADED_VM`] and `extra`, within `limit`.
+fn run_sim(scene: &str, extra: &[&str], limit: Duration) -> common::Run {
+    let mut args = vec!["run", "--sim", scene];
+    args.extend_from_slice(&LOADED_VM);
+    args.extend_from_slice(extra);
+    precut_limited(&args, limit)
+}
 
 /// The real-time runs of this file one at a time: two at once on a 2-core machine measure the
 /// machine, not the deployment path.
@@ -53,21 +64,11 @@ fn a_few_seconds_move_the_emulated_arms_as_commanded() {
     let _one = REAL_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let stats = tmp("stats.json");
     let _ = std::fs::remove_file(&stats);
-    let r = precut(&[
-        "run",
-        "--sim",
+    let r = run_sim(
         "mockup-vine",
-        "--duration",
-        "3",
-        "--max-missed-streak",
-        STREAK,
-        "--stall-cycles",
-        STALL,
-        "--watchdog-hz",
-        WATCHDOG_HZ,
-        "--stats",
-        stats.to_str().unwrap(),
-    ]);
+        &["--duration", "3", "--stats", stats.to_str().unwrap()],
+        common::RUN_LIMIT,
+    );
     assert_eq!(
         r.code,
         Some(0),
@@ -192,20 +193,7 @@ fn run_sim_reaches_the_precut_state_as_the_simulator_does() {
     .unwrap()
     .summary;
     assert!(sim.reached_precut, "{}", sim.reason);
-    let r = precut_limited(
-        &[
-            "run",
-            "--sim",
-            MATCH_SCENE,
-            "--max-missed-streak",
-            STREAK,
-            "--stall-cycles",
-            STALL,
-            "--watchdog-hz",
-            WATCHDOG_HZ,
-        ],
-        MATCH_LIMIT,
-    );
+    let r = run_sim(MATCH_SCENE, &[], MATCH_LIMIT);
     assert_eq!(
         r.code,
         Some(0),

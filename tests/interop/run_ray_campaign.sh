@@ -38,31 +38,8 @@ cleanup() {
 }
 trap cleanup EXIT
 
-# The plan of host-driver/tests/campaign_cli.rs (PERTURB_REAL).
-cat >"$work/perturb.json" <<'JSON'
-{
-  "scenes": ["mockup-vine", "open-stem"],
-  "seeds": 4,
-  "sweep_seeds": 1,
-  "sweep_scenes": ["mockup-vine"],
-  "duration_s": 2.0,
-  "joint": { "samples": 2, "seed": 11 },
-  "factors": {
-    "depth_noise_scale": [10],
-    "capture_latency_extra_s": [0.1],
-    "dropped_frame_rate": [0.5],
-    "joint_noise_extra_rad": [0.003],
-    "hand_eye_translation_m": [0.02],
-    "hand_eye_rotation_rad": [0.05],
-    "arm_base_offset_m": [0.02],
-    "force_bias_n": [1.0],
-    "force_noise_extra_n": [0.5],
-    "stem_stiffness_scale": [2],
-    "tear_force_scale": [0.5],
-    "command_latency_extra_cycles": [5]
-  }
-}
-JSON
+# The real-simulator plan, shared with host-driver/tests/campaign_cli.rs (PERTURB_REAL).
+cp "$root/fixtures/campaign/every-factor-2s.json" "$work/perturb.json"
 timeout 30 "$bin" campaign plan --perturb "$work/perturb.json" --out "$work/plan.jsonl" >/dev/null
 # One more task, on a scene that is not built in: the simulator refuses it (exit 2), and every
 # executor must record it as crashed with the same bytes.

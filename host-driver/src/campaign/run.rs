@@ -53,8 +53,15 @@ pub struct TaskResult {
 pub const CRASHED: &str = "crashed: ";
 
 impl TaskResult {
-    /// The result recorded for `task` when it produced none of its own.
-    pub fn crashed(task: &Task, why: &str) -> TaskResult {
+    /// The result of `task` with the task's identity copied in and the outcome given;
+    /// `reached_precut` is whether `precut_time_s` is known.
+    fn of(
+        task: &Task,
+        reason: String,
+        precut_time_s: Option<f64>,
+        crashed: bool,
+        summary: Option<serde_json::Value>,
+    ) -> TaskResult {
         TaskResult {
             id: task.id.clone(),
             scene: task.scene.clone(),
@@ -63,12 +70,17 @@ impl TaskResult {
             factor: task.factor.clone(),
             level: task.level,
             perturbation: task.perturbation,
-            reached_precut: false,
-            reason: format!("{CRASHED}{why}"),
-            precut_time_s: None,
-            crashed: true,
-            summary: None,
+            reached_precut: precut_time_s.is_some(),
+            reason,
+            precut_time_s,
+            crashed,
+            summary,
         }
+    }
+
+    /// The result recorded for `task` when it produced none of its own.
+    pub fn crashed(task: &Task, why: &str) -> TaskResult {
+        TaskResult::of(task, format!("{CRASHED}{why}"), None, true, None)
     }
 
     /// One JSON line with its `\n`: the bytes of the result file and of `run-task`'s stdout.
@@ -286,26 +298,20 @@ pub fn fake_result(task: &Task) -> TaskResult {
     let severe =
         task.perturbation.depth_noise_scale > 8.0 || task.perturbation.tear_force_scale < 0.3;
     let reached = !h.is_multiple_of(10) && !severe;
-    TaskResult {
-        id: task.id.clone(),
-        scene: task.scene.clone(),
-        seed: task.seed,
-        duration_s: task.duration_s,
-        factor: task.factor.clone(),
-        level: task.level,
-        perturbation: task.perturbation,
-        reached_precut: reached,
-        reason: if reached {
-            "pre-cut state reached".into()
-        } else if severe {
-            "fake: severe perturbation".into()
-        } else {
-            "fake: unlucky hash".into()
-        },
-        precut_time_s: reached.then(|| 5.0 + (h % 1000) as f64 / 100.0),
-        crashed: false,
-        summary: Some(serde_json::json!({ "fake": true, "hash": h % 1_000_000 })),
-    }
+    let reason = if reached {
+        "pre-cut state reached"
+    } else if severe {
+        "fake: severe perturbation"
+    } else {
+        "fake: unlucky hash"
+    };
+    TaskResult::of(
+        task,
+        reason.into(),
+        reached.then(|| 5.0 + (h % 1000) as f64 / 100.0),
+        false,
+        Some(serde_json::json!({ "fake": true, "hash": h % 1_000_000 })),
+    )
 }
 
 impl Task {
@@ -675,20 +681,14 @@ pub fn simulate_task(task: &Task) -> Result<TaskResult> {
             m.remove(k);
         }
     }
-    Ok(TaskResult {
-        id: task.id.clone(),
-        scene: task.scene.clone(),
-        seed: task.seed,
-        duration_s: task.duration_s,
-        factor: task.factor.clone(),
-        level: task.level,
-        perturbation: task.perturbation,
-        reached_precut: s.reached_precut,
-        reason: s.reason,
-        precut_time_s: s.precut_time_s,
-        crashed: false,
-        summary: Some(summary),
-    })
+    // The simulator's `reached_precut` is `precut_time_s.is_some()`, as `TaskResult::of` sets it.
+    Ok(TaskResult::of(
+        task,
+        s.reason,
+        s.precut_time_s,
+        false,
+        Some(summary),
+    ))
 }
 
 #[cfg(test)]
