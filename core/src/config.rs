@@ -499,6 +499,46 @@ impl<T: Copy + Default + Serialize, const N: usize> Serialize for BoundedList<T,
     }
 }
 
+/// The force channel around eq. (14) (issue 14, [`crate::force_channel`]): re-tare in the
+/// reach phase, a low-pass filter before the law, and the windowed pre-cut force statistic with
+/// its plausibility check against the perceived stem stretch. Not laws of the paper: the
+/// engineering that lets a real wrist sensor drive them. Reasons in the README's table.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct ForceChannel {
+    /// Time constant of the first-order low-pass on the force before eq. (14) [s]; its delay
+    /// for slow signals. 0 = unfiltered.
+    pub filter_tau: f64,
+    /// Time constant of the reach-phase force average used as the re-tare offset [s].
+    pub tare_tau: f64,
+    /// Shortest reach phase whose average is trusted as an offset [s]; 0 = no re-tare.
+    pub tare_min_s: f64,
+    /// Length of one window of the pre-cut force statistic [s] (at least `precut_hold`).
+    pub window: f64,
+    /// Standard errors added to |mean − f_d| before it is compared with `tol_force`.
+    pub k_sigma: f64,
+    /// The stem counts as slack when the chord ‖p_g − p_sb‖ is shorter than the perceived
+    /// stem length by more than this [m] (the perceived geometry's uncertainty).
+    pub stretch_tolerance: f64,
+}
+
+impl ForceChannel {
+    /// The force-channel rules (called by [`Config::validate`]).
+    fn check(&self, c: &mut Check, precut_hold: f64) {
+        c.non_negative(self.filter_tau, "force_channel.filter_tau");
+        c.positive(self.tare_tau, "force_channel.tare_tau");
+        c.non_negative(self.tare_min_s, "force_channel.tare_min_s");
+        c.positive(self.window, "force_channel.window");
+        c.rule(
+            self.window >= precut_hold && self.window <= 60.0,
+            "force_channel.window",
+            "must be in [coordination.precut_hold, 60] s",
+        );
+        c.non_negative(self.k_sigma, "force_channel.k_sigma");
+        c.non_negative(self.stretch_tolerance, "force_channel.stretch_tolerance");
+    }
+}
+
 /// The whole configuration. Construct it with [`Config::from_json`] (or build it and call
 /// [`Config::validate`]); the controller only accepts a validated one.
 #[derive(Clone, Copy, Debug, PartialEq, Deserialize, Serialize)]
@@ -512,6 +552,7 @@ pub struct Config {
     pub joint_space: JointSpace,
     pub arms: Arms,
     pub clearance: Clearance,
+    pub force_channel: ForceChannel,
 }
 
 /// Length of the parser message kept in [`ConfigError::Parse`].
@@ -863,6 +904,7 @@ impl Config {
         c.positive(k.tol_force, "coordination.tol_force");
         c.positive(k.tol_theta, "coordination.tol_theta");
         c.non_negative(k.tol_distance, "coordination.tol_distance");
+        self.force_channel.check(&mut c, k.precut_hold);
 
         let s = &self.safety;
         c.positive(s.force_limit, "safety.force_limit");
@@ -945,6 +987,7 @@ mod schema {
                 "joint_space",
                 "arms",
                 "clearance",
+                "force_channel",
             ],
         ),
         (
@@ -995,6 +1038,17 @@ mod schema {
             ],
         ),
         ("safety", &["force_limit", "frame_timeout", "joint_margin"]),
+        (
+            "force_channel",
+            &[
+                "filter_tau",
+                "tare_tau",
+                "tare_min_s",
+                "window",
+                "k_sigma",
+                "stretch_tolerance",
+            ],
+        ),
         (
             "joint_space",
             &[

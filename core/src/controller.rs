@@ -18,6 +18,7 @@ use crate::clearance::{ArmFrames, ClearanceMonitor, ClearanceReport};
 use crate::cloud::Frame;
 use crate::config::Config;
 use crate::coordinate::{self, HoldTimer, Phase, PrecutErrors, SwitchReason, Transition};
+use crate::force_channel::{ForceWindow, LowPass, Tare, TareStatus, WindowVerdict};
 use crate::grasp::{self, ForceIntegral};
 use crate::kinematics::{self, ArmKinematics};
 use crate::perception::{self, Percept, PerceptionScratch};
@@ -78,6 +79,10 @@ pub struct Telemetry {
     pub unveil_inexact_cycles: u32,
     /// Inter-arm and cell clearance this cycle, and whether the damper acted.
     pub clearance: ClearanceReport,
+    /// What the re-tare at the bimanual start did (issue 14).
+    pub tare: TareStatus,
+    /// The verdict of the latest window of the pre-cut force statistic (issue 14).
+    pub force_window: WindowVerdict,
 }
 
 /// Both arms' joint velocity commands [rad/s] and the telemetry.
@@ -133,6 +138,12 @@ pub struct Controller {
     p_gd: Option<Vec3>,
     n_c: Option<Vec3>,
     integral: ForceIntegral,
+    /// The force channel around eq. (14) (issue 14): re-tare, filter, windowed statistic.
+    tare: Tare,
+    force_lp: LowPass,
+    force_window: ForceWindow,
+    /// The perceived stem length l at the bimanual start [m] (for the stretch check).
+    l_bimanual: Option<f64>,
     unveil_filter: UnveilFilter,
     hold: HoldTimer,
     qd_prev_c: Vector6<f64>,
@@ -197,6 +208,10 @@ impl Controller {
             p_gd: None,
             n_c: None,
             integral: ForceIntegral::new(),
+            tare: Tare::default(),
+            force_lp: LowPass::default(),
+            force_window: ForceWindow::default(),
+            l_bimanual: None,
             unveil_filter: UnveilFilter::new(),
             hold: HoldTimer::default(),
             qd_prev_c: Vector6::zeros(),
@@ -322,10 +337,19 @@ impl Controller {
         // panic path in release builds).
         let r_g = t_g.rotation.matrix();
         let y_g = Vec3::new(r_g[(0, 1)], r_g[(1, 1)], r_g[(2, 1)]);
-        let f = Vec3::new(m.f[0], m.f[1], m.f[2]);
+        let f_raw = Vec3::new(m.f[0], m.f[1], m.f[2]);
+        // --- force channel (issue 14): re-tare offset, then the low-pass before eq. (14) ----
+        let fc = self.cfg.force_channel;
+        if self.phase == Phase::Reach {
+            self.tare.observe(f_raw, dt, &fc);
+        }
+        let f_tared = self.tare.apply(f_raw);
+        let f = self.force_lp.update(f_tared, dt, fc.filter_tau);
 
         // --- safety that needs no command -------------------------------------------------
         if self.phase != Phase::Fault {
+            // The filtered force: one noisy sample is not the stem's tension (the filter's
+            // delay, `force_channel.filter_tau`, is the price).
             if f.norm() > self.cfg.safety.force_limit {
                 self.latch(Fault::ForceLimit, t);
             } else {
@@ -377,6 +401,8 @@ impl Controller {
             unveil,
             unveil_inexact_cycles: self.unveil_inexact_cycles,
             clearance: ClearanceReport::default(),
+            tare: self.tare.status(),
+            force_window: self.force_window.verdict(),
         };
 
         // --- phase rules ------------------------------------------------------------------------
@@ -385,7 +411,8 @@ impl Controller {
             let v_tip = tip.fixed_rows::<3>(0).norm();
             let w_tip = tip.fixed_rows::<3>(3).norm();
             if coordinate::reach_done(distance, ca.r, v_tip, w_tip, &self.cfg.coordination) {
-                self.start_bimanual(t);
+                self.start_bimanual(t, p_g);
+                tel.tare = self.tare.status();
                 tel.p_sb = self.p_sb;
                 tel.p_gd = self.p_gd;
                 tel.n_c = self.n_c;
@@ -418,7 +445,26 @@ impl Controller {
                     distance_over_r: distance - ca.r,
                 };
                 let c = self.cfg.coordination;
-                if self.hold.update(errors.within(&c), t, c.precut_hold) {
+                // Issue 14: the geometric tolerances per cycle; the force on the window's
+                // statistic of the unfiltered re-tared n_cᵀf, with the stretch check.
+                let geometry_ok = errors.within_geometry(&c);
+                let held = self.hold.update(geometry_ok, t, c.precut_hold);
+                let judged = if geometry_ok {
+                    let stretch = self.l_bimanual.map(|l| (p_g - p_sb).norm() - l);
+                    self.force_window.update(
+                        n_c.dot(&f_tared),
+                        t,
+                        ga.f_d,
+                        c.tol_force,
+                        stretch,
+                        &fc,
+                    )
+                } else {
+                    self.force_window.reset();
+                    false
+                };
+                tel.force_window = self.force_window.verdict();
+                if held && judged {
                     self.switch(Phase::PreCut, SwitchReason::TolerancesHeld, t);
                 }
             }
@@ -518,17 +564,26 @@ impl Controller {
 
     /// Reach → Bimanual: adopt the newest frame's re-estimated p_sb and its p_gd and n_c
     /// (clarifications "Coordination"), reset the force integral.
-    fn start_bimanual(&mut self, t: f64) {
+    /// Issue 14: the re-tare is decided here, from the perceived stem (slack or not) and the
+    /// gripper position `p_g` [m]; the force filter and window restart.
+    fn start_bimanual(&mut self, t: f64, p_g: Vec3) {
+        let mut l = None;
         if let Some(percept) = self.latest {
             if let Some(stem) = percept.stem {
                 self.p_sb = Some(stem.p_sb);
                 self.roi_target = stem.p_sb;
+                l = Some(stem.l);
             }
             if let Some(free) = percept.free {
                 self.p_gd = free.p_gd;
                 self.n_c = free.n_c;
             }
         }
+        let chord = self.p_sb.map(|p| (p_g - p).norm());
+        self.tare.decide(chord, l, &self.cfg.force_channel);
+        self.l_bimanual = l;
+        self.force_lp.reset();
+        self.force_window.reset();
         self.integral.reset();
         self.hold.reset();
         self.switch(Phase::Bimanual, SwitchReason::RoiReached, t);

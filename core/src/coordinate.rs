@@ -104,6 +104,16 @@ pub struct PrecutErrors {
 }
 
 impl PrecutErrors {
+    /// True when every error but the force is under its tolerance (NaN never passes): the
+    /// per-cycle part of the pre-cut state; the force is judged on a window's statistic
+    /// ([`crate::force_channel::ForceWindow`], issue 14).
+    pub fn within_geometry(&self, c: &Coordination) -> bool {
+        self.position < c.tol_position
+            && self.alignment < c.tol_alignment
+            && self.theta < c.tol_theta
+            && self.distance_over_r < c.tol_distance
+    }
+
     /// True when every error is under its tolerance (NaN never passes).
     pub fn within(&self, c: &Coordination) -> bool {
         self.position < c.tol_position

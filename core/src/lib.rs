@@ -17,6 +17,7 @@
 //! - [`clearance`]: capsules of both arms and the cell, segment distance, the velocity damper.
 //! - [`controller`]: composes them: `ingest_frame` at camera rate, `step` at control rate.
 //! - [`coordinate`]: §III-D phases, their switching rules, eq. (18).
+//! - [`force_channel`]: the re-tare, filter and windowed pre-cut statistic around eq. (14).
 //! - [`safety`]: the named faults that stop both arms.
 //! - [`linalg`]: the fixed-work 3×3 symmetric eigen-solver behind every PCA of §III-A.
 //! - [`stem`]: eq. (2), deterministic k-means(2), PCA line fits, the stem base p_sb.
@@ -35,6 +36,7 @@ pub mod config;
 pub mod controller;
 pub mod coordinate;
 pub mod fibonacci;
+pub mod force_channel;
 pub mod free_space;
 pub mod grasp;
 pub mod kinematics;

@@ -5,7 +5,8 @@
 //! cycle) and `Controller::ingest_frame` (the whole perception and the pair-index build), and
 //! on their own: FK, the Jacobian, DLS, `limit_speed`, `limit_accel`, `clamp_total`, `v_cr`,
 //! `PairIndex::v_cu`, `v_g`, the joint guard, the force integral, the hold timer, both
-//! filters, the clearance frames, distances, damper and projection.
+//! filters, the clearance frames, distances, damper and projection, and the force channel's
+//! re-tare, low-pass and window (issue 14).
 //!
 //! `step` had four panic paths, found by disassembling a fat-LTO release build of a caller of
 //! `step` and following its calls to `core::panicking`: `f64::clamp`'s `min <= max` assertion
@@ -165,4 +166,49 @@ pub fn project_half_spaces(
     x: &mut [f64; 12],
 ) -> bool {
     precut_core::clearance::project_half_spaces(rows, rhs, lambda, x)
+}
+
+// ---- the force channel (issue 14) -----------------------------------------------------------
+
+#[no_panic]
+pub fn tare_observe(
+    t: &mut precut_core::force_channel::Tare,
+    f: precut_core::Vec3,
+    dt: f64,
+    c: &precut_core::config::ForceChannel,
+) {
+    t.observe(f, dt, c)
+}
+
+#[no_panic]
+pub fn tare_decide(
+    t: &mut precut_core::force_channel::Tare,
+    chord: Option<f64>,
+    l: Option<f64>,
+    c: &precut_core::config::ForceChannel,
+) -> precut_core::force_channel::TareStatus {
+    t.decide(chord, l, c)
+}
+
+#[no_panic]
+pub fn force_low_pass(
+    lp: &mut precut_core::force_channel::LowPass,
+    x: precut_core::Vec3,
+    dt: f64,
+    tau: f64,
+) -> precut_core::Vec3 {
+    lp.update(x, dt, tau)
+}
+
+#[no_panic]
+pub fn force_window(
+    w: &mut precut_core::force_channel::ForceWindow,
+    x: f64,
+    t: f64,
+    f_d: f64,
+    tol: f64,
+    stretch: Option<f64>,
+    c: &precut_core::config::ForceChannel,
+) -> bool {
+    w.update(x, t, f_d, tol, stretch, c)
 }

@@ -36,6 +36,14 @@ fn wrappers_link_and_run() {
             let _ = precut_no_panic_check::force_integral(&mut fi, 1.0, 0.002, 50.0);
             let mut h = precut_core::coordinate::HoldTimer::default();
             let _ = precut_no_panic_check::hold(&mut h, true, 0.0, 0.5);
+            let fc = cfg.force_channel;
+            let mut ta = precut_core::force_channel::Tare::default();
+            precut_no_panic_check::tare_observe(&mut ta, z, 0.002, &fc);
+            let _ = precut_no_panic_check::tare_decide(&mut ta, Some(0.06), Some(0.07), &fc);
+            let mut lp = precut_core::force_channel::LowPass::default();
+            let _ = precut_no_panic_check::force_low_pass(&mut lp, z, 0.002, 0.05);
+            let mut fw = precut_core::force_channel::ForceWindow::default();
+            let _ = precut_no_panic_check::force_window(&mut fw, 3.0, 0.0, 3.0, 0.1, None, &fc);
             let mut uf = precut_core::unveil::UnveilFilter::new();
             let _ = precut_no_panic_check::unveil_filter(&mut uf, &v, 0.002, 0.1);
             let mut rf = precut_core::reach::RoiFilter::new(z);

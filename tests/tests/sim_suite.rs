@@ -211,3 +211,67 @@ fn arms_close_the_damper_holds_the_arms_apart_and_the_run_stops_with_the_clearan
         "the undamped reach is not a collision course: {closest}"
     );
 }
+
+/// Issue 14: a 3 N bias along the stem (the tared reading pulls 3 N more than the stem does).
+/// Without the force channel's re-tare and window (today's criterion: the force over a 0.5 s
+/// hold) the controller declares pre-cut on a stem the world shows nearly slack — a false
+/// success; with the paper configuration's force channel the bias is re-tared away in the
+/// reach phase and the run is a true success.
+#[test]
+fn a_force_bias_that_fooled_the_criterion_no_longer_gives_a_false_success() {
+    use precut_host::campaign::Perturbation;
+    let scene = Scene::load("mockup-vine").unwrap();
+    let p = Perturbation {
+        force_bias_n: [0.0, 0.0, -3.0],
+        ..Perturbation::NOMINAL
+    };
+    let run_with = |cfg: &Config| {
+        simulate(
+            &scene,
+            cfg,
+            Options {
+                threads: 1,
+                perturbation: p,
+                ..Default::default()
+            },
+        )
+        .unwrap()
+        .summary
+    };
+    let mut old = config(&scene);
+    old.force_channel.tare_min_s = 0.0;
+    old.force_channel.window = old.coordination.precut_hold;
+    old.force_channel.k_sigma = 0.0;
+    // No stretch check either: 1 m of slack is more than any stem here, so the old criterion
+    // (the raw force alone) decides.
+    old.force_channel.stretch_tolerance = 1.0;
+    let (before, after) = std::thread::scope(|s| {
+        let a = s.spawn(|| run_with(&old));
+        let b = s.spawn(|| run_with(&config(&scene)));
+        (a.join().unwrap(), b.join().unwrap())
+    });
+    println!("{}\n{}", before.to_json(), after.to_json());
+    assert!(
+        before.success.believed && before.success.false_success,
+        "{:?}",
+        before.success
+    );
+    assert!(before.truth.tension_max_n < 2.0, "{:?}", before.truth);
+    assert_eq!(after.force_check.tare, "applied");
+    assert!(!after.success.false_success, "{:?}", after.success);
+    assert!(after.success.true_, "{:?} {:?}", after.success, after.truth);
+}
+
+/// Issue 14: every summary carries the world's truth; on the ideal mock-up it confirms the
+/// believed pre-cut state.
+#[test]
+fn the_ideal_mockup_is_a_true_success() {
+    let out = run("mockup-vine", None, None);
+    let s = &out.summary;
+    assert_eq!(s.hardware, "ideal");
+    assert!(s.success.believed && s.success.true_, "{:?}", s.success);
+    let t = &s.truth;
+    assert!((t.tension_min_n - 3.0).abs() < 0.2 && (t.tension_max_n - 3.0).abs() < 0.2);
+    assert!(t.alignment_deg < 3.0 && t.position_error_m.unwrap() < 0.002);
+    assert!(t.visible_stem_points > 50 && t.stem_free_radius_m > 0.01 && !t.torn);
+}

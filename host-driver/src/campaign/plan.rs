@@ -19,6 +19,8 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use crate::sim::scene::Hardware;
+
 /// The perturbation file shipped with precut (`--perturb` overrides).
 pub const DEFAULT_PERTURB: &str = include_str!("../../../fixtures/campaign/default.json");
 
@@ -55,6 +57,15 @@ pub struct Perturbation {
     /// σ of extra Gaussian noise per axis on the force reading [N], added to the scene's
     /// `force_sensor.noise_n` (independent, so the variances add). Nominal 0.
     pub force_noise_extra_n: f64,
+    /// Added to the force bias's drift after the tare, along the profile's bias direction
+    /// (`force_sensor.drift_n_per_s`) [N/s] (issue 14: the profile's drift is a guess, so it
+    /// is swept). Nominal 0.
+    #[serde(default)]
+    pub force_drift_extra_n_per_s: f64,
+    /// Added to the share of depth-edge pixels that fly (`camera.flying_p`, issue 14: a guess
+    /// of the profile, so it is swept; no effect on a camera without flying pixels). Nominal 0.
+    #[serde(default)]
+    pub flying_pixel_extra: f64,
     /// Multiplies the stem's stiffness `stem.stiffness`. Nominal 1.
     pub stem_stiffness_scale: f64,
     /// Multiplies the stem's tear force `stem.tear_force`. Nominal 1.
@@ -97,7 +108,7 @@ pub struct Factor {
 }
 
 /// Every factor, in the order of the plan and the report.
-pub const FACTORS: [Factor; 12] = [
+pub const FACTORS: [Factor; 14] = [
     Factor {
         name: "depth_noise_scale",
         shape: Shape::Scale,
@@ -153,6 +164,18 @@ pub const FACTORS: [Factor; 12] = [
         unit: "N",
     },
     Factor {
+        name: "force_drift_extra_n_per_s",
+        shape: Shape::Add,
+        max: 10.0,
+        unit: "N/s",
+    },
+    Factor {
+        name: "flying_pixel_extra",
+        shape: Shape::Rate,
+        max: 0.9,
+        unit: "",
+    },
+    Factor {
         name: "stem_stiffness_scale",
         shape: Shape::Scale,
         max: 1000.0,
@@ -198,6 +221,8 @@ impl Perturbation {
         arm_base_offset_m: [0.0; 3],
         force_bias_n: [0.0; 3],
         force_noise_extra_n: 0.0,
+        force_drift_extra_n_per_s: 0.0,
+        flying_pixel_extra: 0.0,
         stem_stiffness_scale: 1.0,
         tear_force_scale: 1.0,
         command_latency_extra_cycles: 0,
@@ -223,6 +248,8 @@ impl Perturbation {
             "arm_base_offset_m" => norm3(&self.arm_base_offset_m),
             "force_bias_n" => norm3(&self.force_bias_n),
             "force_noise_extra_n" => self.force_noise_extra_n,
+            "force_drift_extra_n_per_s" => self.force_drift_extra_n_per_s,
+            "flying_pixel_extra" => self.flying_pixel_extra,
             "stem_stiffness_scale" => self.stem_stiffness_scale,
             "tear_force_scale" => self.tear_force_scale,
             "command_latency_extra_cycles" => self.command_latency_extra_cycles as f64,
@@ -243,6 +270,8 @@ impl Perturbation {
             "arm_base_offset_m" => self.arm_base_offset_m = v,
             "force_bias_n" => self.force_bias_n = v,
             "force_noise_extra_n" => self.force_noise_extra_n = level,
+            "force_drift_extra_n_per_s" => self.force_drift_extra_n_per_s = level,
+            "flying_pixel_extra" => self.flying_pixel_extra = level,
             "stem_stiffness_scale" => self.stem_stiffness_scale = level,
             "tear_force_scale" => self.tear_force_scale = level,
             // Levels of a Cycles factor are checked to be whole numbers <= max.
@@ -303,6 +332,13 @@ pub struct Task {
     /// The level of that factor (`null` for nominal and joint tasks).
     pub level: Option<f64>,
     pub perturbation: Perturbation,
+    /// The sensors' hardware profile of the task (issue 14; absent: `ideal`).
+    #[serde(default, skip_serializing_if = "is_ideal")]
+    pub hardware: Hardware,
+}
+
+fn is_ideal(h: &Hardware) -> bool {
+    *h == Hardware::Ideal
 }
 
 impl Task {
@@ -443,6 +479,9 @@ pub struct PerturbFile {
     /// selected by `--scenes` is skipped.
     #[serde(default)]
     pub sweep_scenes: Option<Vec<String>>,
+    /// The sensors' hardware profile of every task (issue 14; default `ideal`).
+    #[serde(default)]
+    pub hardware: Hardware,
     /// The random joint sample.
     pub joint: JointSample,
     /// Levels of each factor (any subset of the factors; none = not swept).
@@ -482,6 +521,10 @@ pub struct Levels {
     #[serde(default)]
     pub force_noise_extra_n: Vec<f64>,
     #[serde(default)]
+    pub force_drift_extra_n_per_s: Vec<f64>,
+    #[serde(default)]
+    pub flying_pixel_extra: Vec<f64>,
+    #[serde(default)]
     pub stem_stiffness_scale: Vec<f64>,
     #[serde(default)]
     pub tear_force_scale: Vec<f64>,
@@ -502,6 +545,8 @@ impl Levels {
             "arm_base_offset_m" => &self.arm_base_offset_m,
             "force_bias_n" => &self.force_bias_n,
             "force_noise_extra_n" => &self.force_noise_extra_n,
+            "force_drift_extra_n_per_s" => &self.force_drift_extra_n_per_s,
+            "flying_pixel_extra" => &self.flying_pixel_extra,
             "stem_stiffness_scale" => &self.stem_stiffness_scale,
             "tear_force_scale" => &self.tear_force_scale,
             "command_latency_extra_cycles" => &self.command_latency_extra_cycles,
@@ -730,6 +775,7 @@ pub fn make_plan(file: &PerturbFile, req: &PlanRequest) -> Result<Vec<Task>, Str
             factor: factor.to_string(),
             level,
             perturbation: p,
+            hardware: file.hardware,
         });
     };
     for scene in &scenes {
@@ -963,7 +1009,7 @@ mod tests {
                 "plan line 1: id",
             ),
             (
-                lines[0].replace("\"duration_s\":40.0", "\"duration_s\":-2"),
+                lines[0].replace("\"duration_s\":60.0", "\"duration_s\":-2"),
                 "plan line 1: duration_s must be in (0, 3600] s, got -2",
             ),
             (String::new(), "no task"),

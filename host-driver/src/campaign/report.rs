@@ -40,24 +40,62 @@ pub fn wilson(k: u64, n: u64, z: f64) -> Option<[f64; 2]> {
     Some([(center - half).max(0.0), (center + half).min(1.0)])
 }
 
-/// Tasks, successes, rate and interval of a group.
+/// Tasks, successes, rate and interval of a group: `succeeded`/`success_rate` are the
+/// believed successes (the controller declared pre-cut), `true_*` those the world's truth
+/// confirms (issue 14), `false_successes` the believed ones it does not.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct Rate {
     pub tasks: u64,
     pub succeeded: u64,
     pub success_rate: Option<f64>,
     pub ci95: Option<[f64; 2]>,
+    pub true_succeeded: u64,
+    pub true_success_rate: Option<f64>,
+    pub true_ci95: Option<[f64; 2]>,
+    pub false_successes: u64,
 }
 
 impl Rate {
-    fn of(tasks: u64, succeeded: u64) -> Rate {
+    fn of(tasks: u64, succeeded: u64, true_ok: u64, false_ok: u64) -> Rate {
         Rate {
             tasks,
             succeeded,
             success_rate: (tasks > 0).then(|| succeeded as f64 / tasks as f64),
             ci95: wilson(succeeded, tasks, Z95),
+            true_succeeded: true_ok,
+            true_success_rate: (tasks > 0).then(|| true_ok as f64 / tasks as f64),
+            true_ci95: wilson(true_ok, tasks, Z95),
+            false_successes: false_ok,
         }
     }
+}
+
+/// The believed successes that the world's truth does not confirm (issue 14).
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct FalseSuccesses {
+    pub count: u64,
+    pub task_ids: Vec<String>,
+    /// Per task: which checks of the acceptance band the truth failed.
+    pub causes: BTreeMap<String, Vec<String>>,
+}
+
+/// (true success, false success, the band's failed checks) of a result, from its summary's
+/// `success` object; a result without one (crashed) is neither.
+pub fn truth_of(r: &TaskResult) -> (bool, bool, Vec<String>) {
+    let Some(s) = r.summary.as_ref().and_then(|s| s.get("success")) else {
+        return (false, false, Vec::new());
+    };
+    let b = |k: &str| s.get(k).and_then(|v| v.as_bool()).unwrap_or(false);
+    let why = s
+        .get("outside_band")
+        .and_then(|v| v.as_array())
+        .map(|a| {
+            a.iter()
+                .filter_map(|x| x.as_str().map(str::to_string))
+                .collect()
+        })
+        .unwrap_or_default();
+    (b("true"), b("false_success"), why)
 }
 
 /// One level of one factor.
@@ -107,6 +145,11 @@ pub struct Report {
     pub succeeded: u64,
     pub success_rate: Option<f64>,
     pub ci95: Option<[f64; 2]>,
+    /// Successes that the world's truth confirms (issue 14).
+    pub true_succeeded: u64,
+    pub true_success_rate: Option<f64>,
+    pub true_ci95: Option<[f64; 2]>,
+    pub false_successes: FalseSuccesses,
     /// Tasks of the plan without a result yet.
     pub missing: u64,
     /// Tasks that crashed (counted as failed).
@@ -135,12 +178,17 @@ pub fn nearest_rank(sorted: &[f64], q: f64) -> Option<f64> {
 struct Acc {
     tasks: u64,
     ok: u64,
+    true_ok: u64,
+    false_ok: u64,
     reasons: BTreeMap<String, u64>,
 }
 
 impl Acc {
     fn add(&mut self, r: &TaskResult) {
         self.tasks += 1;
+        let (t, f, _) = truth_of(r);
+        self.true_ok += u64::from(t);
+        self.false_ok += u64::from(f);
         if r.reached_precut {
             self.ok += 1;
         } else {
@@ -148,7 +196,7 @@ impl Acc {
         }
     }
     fn rate(&self) -> Rate {
-        Rate::of(self.tasks, self.ok)
+        Rate::of(self.tasks, self.ok, self.true_ok, self.false_ok)
     }
 }
 
@@ -169,6 +217,7 @@ pub fn build(tasks: &[Task], results: &[Option<TaskResult>]) -> Report {
     let mut times = Vec::new();
     let mut missing = 0;
     let mut crashed = 0;
+    let mut false_successes = FalseSuccesses::default();
     let swept: Vec<&str> = FACTORS
         .iter()
         .filter(|f| tasks.iter().any(|t| t.factor == f.name))
@@ -181,6 +230,12 @@ pub fn build(tasks: &[Task], results: &[Option<TaskResult>]) -> Report {
         };
         all.add(r);
         crashed += u64::from(r.crashed);
+        let (_, f, why) = truth_of(r);
+        if f {
+            false_successes.count += 1;
+            false_successes.task_ids.push(t.id.clone());
+            false_successes.causes.insert(t.id.clone(), why);
+        }
         by_scene.entry(t.scene.clone()).or_default().add(r);
         if r.reached_precut {
             if let Some(x) = r.precut_time_s {
@@ -264,6 +319,10 @@ pub fn build(tasks: &[Task], results: &[Option<TaskResult>]) -> Report {
         succeeded: all.ok,
         success_rate: all.rate().success_rate,
         ci95: all.rate().ci95,
+        true_succeeded: all.true_ok,
+        true_success_rate: all.rate().true_success_rate,
+        true_ci95: all.rate().true_ci95,
+        false_successes,
         missing,
         crashed,
         nominal: nominal.rate(),
@@ -323,26 +382,58 @@ fn pct(r: &Rate) -> String {
     }
 }
 
+/// The true success (issue 14) of a group: `k/n = p %` and its false successes.
+fn pct_true(r: &Rate) -> String {
+    match (r.true_success_rate, r.true_ci95) {
+        (Some(s), Some([lo, hi])) => format!(
+            "{}/{} = {:.1} % [{:.1}, {:.1}]",
+            r.true_succeeded,
+            r.tasks,
+            100.0 * s,
+            100.0 * lo,
+            100.0 * hi
+        ),
+        _ => "no task".into(),
+    }
+}
+
 /// The tables of the report as Markdown (for the README).
 pub fn markdown(r: &Report) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "Success = the pre-cut state reached; [95 % Wilson interval] in %.\n\n| group | success |\n| --- | --- |"
+        "Believed = the controller declared the pre-cut state; true = believed and the simulated world's truth within the scene's acceptance band; false = believed and not true. [95 % Wilson interval] in %.\n\n| group | believed | true | false |\n| --- | --- | --- | --- |"
     );
-    let _ = writeln!(
-        s,
-        "| all tasks | {} |",
-        pct(&Rate::of(r.tasks, r.succeeded))
+    let all = Rate::of(
+        r.tasks,
+        r.succeeded,
+        r.true_succeeded,
+        r.false_successes.count,
     );
-    let _ = writeln!(s, "| nominal point | {} |", pct(&r.nominal));
+    let row = |s: &mut String, name: &str, v: &Rate| {
+        let _ = writeln!(
+            s,
+            "| {name} | {} | {} | {} |",
+            pct(v),
+            pct_true(v),
+            v.false_successes
+        );
+    };
+    row(&mut s, "all tasks", &all);
+    row(&mut s, "nominal point", &r.nominal);
     for (k, v) in &r.nominal_by_scene {
-        let _ = writeln!(s, "| nominal, {k} | {} |", pct(v));
+        row(&mut s, &format!("nominal, {k}"), v);
     }
-    let _ = writeln!(s, "| random joint sample | {} |", pct(&r.joint_sample));
+    row(&mut s, "random joint sample", &r.joint_sample);
+    if r.false_successes.count > 0 {
+        let _ = writeln!(s, "\n| false success | cause |\n| --- | --- |");
+        for (id, why) in &r.false_successes.causes {
+            let _ = writeln!(s, "| {id} | {} |", why.join("; "));
+        }
+    }
     let _ = writeln!(
         s,
-        "\n| factor | level | success | commonest failure |\n| --- | --- | --- | --- |"
+        "\n| factor | level | believed | true | false | commonest failure |\n| --- | --- | --- | --- | --- | --- |"
     );
     for (name, f) in &r.by_perturbation {
         for l in &f.levels {
@@ -354,11 +445,13 @@ pub fn markdown(r: &Report) -> String {
                 .unwrap_or_default();
             let _ = writeln!(
                 s,
-                "| {name} | {}{} {} | {} | {why} |",
+                "| {name} | {}{} {} | {} | {} | {} | {why} |",
                 l.level,
                 if l.nominal { " (nominal)" } else { "" },
                 f.unit,
-                pct(&l.rate)
+                pct(&l.rate),
+                pct_true(&l.rate),
+                l.rate.false_successes
             );
         }
     }
@@ -459,7 +552,7 @@ fn plot_factor(path: &Path, name: &str, f: &FactorReport) -> Result<()> {
             }
         })
         .x_desc(format!("{name} [{}]  (* = nominal)", f.unit))
-        .y_desc("success rate (95 % Wilson interval)")
+        .y_desc("success: o believed (95 % Wilson), x true")
         .label_style(("sans-serif", 16))
         .draw()
         .map_err(perr)?;
@@ -483,6 +576,16 @@ fn plot_factor(path: &Path, name: &str, f: &FactorReport) -> Result<()> {
             let color = if l.nominal { GREEN } else { RED };
             chart
                 .draw_series(std::iter::once(Circle::new((x, p), 5, color.filled())))
+                .map_err(perr)?;
+        }
+        // Issue 14: the true success rate beside the believed one.
+        if let Some(tp) = l.rate.true_success_rate {
+            chart
+                .draw_series(std::iter::once(Cross::new(
+                    (x + 0.2, tp),
+                    6,
+                    BLACK.stroke_width(2),
+                )))
                 .map_err(perr)?;
         }
     }

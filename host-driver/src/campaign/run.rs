@@ -36,6 +36,9 @@ pub struct TaskResult {
     pub factor: String,
     pub level: Option<f64>,
     pub perturbation: Perturbation,
+    /// The task's hardware profile (absent: `ideal`).
+    #[serde(default, skip_serializing_if = "is_ideal")]
+    pub hardware: crate::sim::scene::Hardware,
     /// Whether the run reached the pre-cut state.
     pub reached_precut: bool,
     /// Why the run ended (the simulator's reason, or `crashed: …`).
@@ -47,6 +50,10 @@ pub struct TaskResult {
     pub crashed: bool,
     /// The simulator's summary without its wall-clock fields (`null` when crashed).
     pub summary: Option<serde_json::Value>,
+}
+
+fn is_ideal(h: &crate::sim::scene::Hardware) -> bool {
+    *h == crate::sim::scene::Hardware::Ideal
 }
 
 /// Prefix of the reason of a crashed task.
@@ -70,6 +77,7 @@ impl TaskResult {
             factor: task.factor.clone(),
             level: task.level,
             perturbation: task.perturbation,
+            hardware: task.hardware,
             reached_precut: precut_time_s.is_some(),
             reason,
             precut_time_s,
@@ -99,6 +107,7 @@ impl TaskResult {
             && self.factor == task.factor
             && self.level == task.level
             && self.perturbation == task.perturbation
+            && self.hardware == task.hardware
     }
 }
 
@@ -664,7 +673,8 @@ pub fn simulate_task(task: &Task) -> Result<TaskResult> {
                 .join(", ")
         );
     }
-    let scene = Scene::load(&task.scene)?;
+    let mut scene = Scene::load(&task.scene)?;
+    scene.hardware = task.hardware;
     let cfg = crate::cli::sim::config_for(&scene, None)?;
     let out = crate::cli::sim::simulate(
         &scene,

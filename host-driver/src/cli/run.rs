@@ -149,7 +149,11 @@ pub fn run(a: RunArgs) -> anyhow::Result<RunResult> {
     }
     let config = source::load_config(a.config.as_deref())?;
     let scene = match &a.sim {
-        Some(name) => Some(Scene::load(name).map_err(|e| bad(format!("--sim: {e:#}")))?),
+        Some(name) => Some(
+            Scene::load(name)
+                .map_err(|e| bad(format!("--sim: {e:#}")))?
+                .with_own_hardware(),
+        ),
         None => None,
     };
     let src = match (&scene, &a.camera) {

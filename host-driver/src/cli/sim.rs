@@ -1,5 +1,6 @@
 //! `precut sim [--scene NAME|FILE] [--out DIR] [--seed N] [--duration S] [--no-plots]
-//! [--full-res] [--config FILE]`: the whole task on a simulated copy of the paper's lab set-up.
+//! [--full-res] [--config FILE] [--hardware ideal|ur5e-d415] [--record FILE] [--mcap FILE]`: the
+//! whole task on a simulated copy of the paper's lab set-up.
 //!
 //! Writes `trace.csv`, `summary.json` and the figures into `--out` (default
 //! `out/sim-<scene>/`) and prints the summary on stdout. Exit code 0 when the pre-cut state is
@@ -46,6 +47,10 @@ pub struct Args {
     /// by the scene's).
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
+    /// Sensor hardware profile: ideal (the scene file's models) or ur5e-d415 (the real
+    /// cell's figures, docs/hardware.md). Default: the scene's `hardware` field.
+    #[arg(long, value_name = "PROFILE")]
+    pub hardware: Option<String>,
     /// Also write every core call (inputs and outputs) to this golden trace
     /// (`precut verify FILE` replays it; `precut record` does only this).
     #[arg(long, value_name = "FILE")]
@@ -209,7 +214,10 @@ fn progress_bar() -> Option<Box<dyn FnMut(f64) + Send>> {
 /// The whole subcommand: Ok(summary) when the run happened (reached or not), Err on bad input.
 pub fn run(args: &Args) -> Result<Summary, BadInput> {
     let go = || -> Result<(Scene, Config, PathBuf)> {
-        let scene = Scene::load(&args.scene)?;
+        let mut scene = Scene::load(&args.scene)?;
+        if let Some(h) = &args.hardware {
+            scene.hardware = crate::sim::scene::Hardware::parse(h)?;
+        }
         let cfg = config_for(&scene, args.config.as_deref())?;
         if let Some(d) = args.duration {
             if !(d.is_finite() && d > 0.0 && d <= 3600.0) {

@@ -199,7 +199,11 @@ fn telemetry(f: &mut Flat, t: &Telemetry) {
         unveil,
         unveil_inexact_cycles,
         clearance,
+        tare,
+        force_window,
     } = t;
+    f.text("tare", tare.as_str());
+    f.text("force_window", force_window.as_str());
     f.text("phase", phase.map_or("none", |p| p.as_str()));
     f.f64("theta", *theta);
     f.f64("distance", *distance);
@@ -421,7 +425,9 @@ mod tests {
         assert_eq!(names.len(), n.values.len());
         assert_eq!(names[0], "qd_c[0]");
         assert_eq!(names[6], "qd_g[0]");
-        assert_eq!(names[12], "telemetry.phase");
+        assert_eq!(names[12], "telemetry.tare");
+        assert_eq!(names[13], "telemetry.force_window");
+        assert_eq!(names[14], "telemetry.phase");
         assert!(names.contains(&"telemetry.p_sb?"));
         assert!(names.contains(&"telemetry.p_sb.z"));
         assert!(names.contains(&"telemetry.fault.joint"));

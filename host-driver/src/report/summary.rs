@@ -10,6 +10,52 @@ pub struct VisibleStemPoints {
     pub end: u32,
 }
 
+/// The simulated world's truth at the end of the run (issue 14): computed from the world's
+/// state, never from the controller's measurements.
+#[derive(Clone, Debug, Default, Serialize, PartialEq)]
+pub struct Truth {
+    /// True stem tension along the true stem direction at the end [N].
+    pub tension_n: f64,
+    /// Its smallest and largest value over the last `acceptance.hold_s` of the run [N].
+    pub tension_min_n: f64,
+    pub tension_max_n: f64,
+    /// angle(true y_g, true stem direction) at the end [deg].
+    pub alignment_deg: f64,
+    /// ‖(I − n_c n_cᵀ)(p_g − p_gd)‖ with the true gripper position and the controller's
+    /// chosen p_gd and n_c [m] (`null` before a grasp target exists).
+    pub position_error_m: Option<f64>,
+    /// True, unoccluded stem points in the camera's view at the end (a noiseless render from
+    /// the true camera pose, decimated as the controller's frames are).
+    pub visible_stem_points: u32,
+    /// Radius of the largest obstacle-free cylinder around the middle half of the true stem
+    /// (the cutter's room; distance to every solid but the stem) [m].
+    pub stem_free_radius_m: f64,
+    pub torn: bool,
+}
+
+/// Success by the controller's belief and by the world's truth (issue 14).
+#[derive(Clone, Debug, Default, Serialize, PartialEq)]
+pub struct Success {
+    /// = reached_precut.
+    pub believed: bool,
+    /// Believed, and the truth within the scene's acceptance band.
+    #[serde(rename = "true")]
+    pub true_: bool,
+    /// Believed and not true.
+    pub false_success: bool,
+    /// Which checks of the band the truth failed (empty when within it).
+    pub outside_band: Vec<String>,
+}
+
+/// What the controller's force channel said last (issue 14).
+#[derive(Clone, Debug, Default, Serialize, PartialEq)]
+pub struct ForceCheck {
+    /// What the re-tare at the bimanual start did.
+    pub tare: String,
+    /// The verdict of the latest window of the pre-cut force statistic.
+    pub last_window: String,
+}
+
 /// Every key the issue lists, plus a few that explain a failure.
 #[derive(Clone, Debug, Default, Serialize, PartialEq)]
 pub struct Summary {
@@ -62,6 +108,14 @@ pub struct Summary {
     pub points_refused: u64,
     /// The final phase of the controller.
     pub final_phase: String,
+    /// The sensors' hardware profile of the run (`ideal`, `ur5e-d415`).
+    pub hardware: String,
+    /// The controller's force channel at the end (issue 14).
+    pub force_check: ForceCheck,
+    /// The world's truth (issue 14).
+    pub truth: Truth,
+    /// Believed and true success (issue 14).
+    pub success: Success,
 }
 
 impl Summary {

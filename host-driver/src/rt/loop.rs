@@ -344,6 +344,12 @@ pub struct TaskSummary {
     /// The joint displacement the commands asked for: Σ qd_cmd · dt over the cycles [rad].
     pub commanded_dq_c: [f64; 6],
     pub commanded_dq_g: [f64; 6],
+    /// The controller's grasp target p_gd and direction n_c at the end (its decisions; the
+    /// simulated world's truth measures the projected error against them) [m].
+    #[serde(skip)]
+    pub final_p_gd: Option<[f64; 3]>,
+    #[serde(skip)]
+    pub final_n_c: Option<[f64; 3]>,
 }
 
 impl TaskSummary {
@@ -379,6 +385,8 @@ impl TaskSummary {
         self.final_position_error_m = g(tel.position_error);
         self.final_alignment_deg = g(tel.alignment.to_degrees());
         self.final_force_n = g(tel.force_along_n_c);
+        self.final_p_gd = tel.p_gd.map(|v| [v.x, v.y, v.z]);
+        self.final_n_c = tel.n_c.map(|v| [v.x, v.y, v.z]);
     }
 }
 

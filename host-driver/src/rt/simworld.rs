@@ -64,6 +64,9 @@ const EMULATOR_SLACK_S: f64 = 60.0;
 pub struct CropMonitor {
     pub torn: Arc<AtomicBool>,
     max_tension_bits: AtomicU64,
+    /// The true tension over the last `acceptance.hold_s` and at the end (issue 14):
+    /// (controller time [s], tension [N]); the hold [s].
+    tension: std::sync::Mutex<(std::collections::VecDeque<(f64, f64)>, f64)>,
 }
 
 impl CropMonitor {
@@ -100,7 +103,13 @@ impl CropForce {
             + Vec3::new(SENSOR_OFFSET_N[0], SENSOR_OFFSET_N[1], SENSOR_OFFSET_N[2]);
         CropForce(RefCell::new(CropForceState {
             crop: Crop::new(&scene.stem, &scene.bunch),
-            sensor: ForceSensor::new(scene.force_sensor.noise_n, scene.seed),
+            sensor: ForceSensor::new(scene.force_sensor.noise_n, scene.seed).with_profile(
+                scene.force_sensor.bandwidth_hz,
+                scene.force_sensor.bias_n,
+                scene.force_sensor.drift_n_per_s,
+                crate::ur::emulator::robot::DT,
+                scene.seed,
+            ),
             kin_g: ArmKinematics::new(&scene.arms.grasp),
             r_bw,
             bias_base,
@@ -127,6 +136,13 @@ impl TcpForceModel for CropForce {
         let w = [ext.x, ext.y, ext.z, 0.0, 0.0, 0.0];
         s.last = Some((t, w));
         s.monitor.torn.store(st.torn, Ordering::Relaxed);
+        if let Ok(mut h) = s.monitor.tension.lock() {
+            let hold = h.1;
+            h.0.push_back((t, st.tension));
+            while h.0.front().is_some_and(|(t0, _)| *t0 < t - hold - 1e-9) {
+                h.0.pop_front();
+            }
+        }
         s.monitor
             .max_tension_bits
             .store(s.crop.max_tension.to_bits(), Ordering::Relaxed);
@@ -163,6 +179,9 @@ impl SimWorld {
         let grasp = spawn_realtime(&emu(GRASP_HOST, scene.q0_grasp), max)
             .context("starting the grasping arm emulator on 127.0.0.2")?;
         let monitor = Arc::new(CropMonitor::default());
+        if let Ok(mut h) = monitor.tension.lock() {
+            h.1 = scene.acceptance.hold_s;
+        }
         let model = CropForce::new(scene, monitor.clone());
         grasp.with(move |e| e.robot.force_model = Box::new(model));
         if let Some(p) = priority {
@@ -215,6 +234,11 @@ pub struct SimRunSummary {
     pub grasp_arm_qd_end: [f64; 6],
     /// Emulator cycles skipped because the emulator thread itself was late (a loaded machine).
     pub emulator_late_ticks: u64,
+    /// The sensors' hardware profile (issue 14).
+    pub hardware: String,
+    /// The simulated world's truth at the end and the judge's verdict (issue 14).
+    pub truth: crate::report::summary::Truth,
+    pub success: crate::report::summary::Success,
 }
 
 /// The result of [`run`].
@@ -240,6 +264,7 @@ pub fn run(scene: &Scene, mut params: RunParams) -> anyhow::Result<SimRunOutcome
     params.duration = Some(duration);
     let max = Duration::from_secs_f64(duration + EMULATOR_SLACK_S);
     let world_priority = (params.rt.priority - WORLD_PRIORITY_BELOW).max(1);
+    let params_f_d = params.config.grasp_arm.f_d;
     let world = SimWorld::start_with_priority(scene, max, Some(world_priority))?;
     let (cam_ep, grasp_ep) = world.endpoints();
     params.camera_arm = cam_ep;
@@ -262,7 +287,43 @@ pub fn run(scene: &Scene, mut params: RunParams) -> anyhow::Result<SimRunOutcome
     let (q_c1, qd_c1, q_g1, qd_g1) = world.joints();
     let late =
         world.camera.with(|e| e.late_ticks_skipped) + world.grasp.with(|e| e.late_ticks_skipped);
+    let truth = {
+        use crate::sim::crop::{Crop, WindField};
+        let mut crop = Crop::new(&scene.stem, &scene.bunch);
+        crop.torn = world.monitor.torn.load(Ordering::Relaxed);
+        let wind = WindField::new(scene.wind.as_ref(), scene.leaves.len(), scene.seed);
+        let (hist, tension) = match world.monitor.tension.lock() {
+            Ok(h) => (h.0.clone(), h.0.back().map_or(0.0, |x| x.1)),
+            Err(_) => (Default::default(), 0.0),
+        };
+        let v = |a: Option<[f64; 3]>| a.map(|a| Vec3::new(a[0], a[1], a[2]));
+        crate::sim::runner::world_truth(
+            scene,
+            &crop,
+            &wind,
+            &ArmKinematics::new(&scene.arms.grasp),
+            &q_g1,
+            &ArmKinematics::new(&scene.arms.camera),
+            &q_c1,
+            None,
+            tension,
+            &hist,
+            v(outcome.summary.task.final_p_gd),
+            v(outcome.summary.task.final_n_c),
+            outcome.summary.duration_s,
+            scene.seed,
+        )
+    };
+    let success = crate::sim::truth::judge(
+        outcome.summary.reached_precut,
+        &truth,
+        &scene.acceptance,
+        params_f_d,
+    );
     let summary = SimRunSummary {
+        hardware: scene.hardware.as_str().to_string(),
+        truth,
+        success,
         scene: scene.name.clone(),
         run: outcome.summary.clone(),
         stem_torn: world.monitor.torn.load(Ordering::Relaxed),

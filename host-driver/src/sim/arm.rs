@@ -174,6 +174,7 @@ mod tests {
             speed_scaling: 1.0,
             q_noise: 0.0,
             qd_noise: 0.0,
+            rtde_jitter_s: 0.0,
         }
     }
 

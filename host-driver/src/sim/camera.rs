@@ -487,6 +487,60 @@ fn shade(
     (zn as f32, kind == Kind::Stem)
 }
 
+/// Flying pixels at depth edges (issue 14, the D415 profile): a valid pixel whose right or
+/// lower neighbour is valid and differs in depth by more than `edge` [m] reads, with
+/// probability `p`, a depth drawn uniformly between its own and the neighbour's (the stereo
+/// matcher's window straddles the edge). One pass in row order from the frame's own stream,
+/// on the original depths, so it is deterministic whatever the render threads.
+fn flying_pixels(img: &mut DepthImage, edge: f64, p: f64, seed: u64, frame_index: u64) {
+    let mut r = rng::stream(seed, Stream::FlyingPixels, frame_index);
+    let src = img.depth.clone();
+    let (w, h) = (img.real_width, img.real_height);
+    for v in 0..h {
+        for u in 0..w {
+            let i = v * img.width + u;
+            let z = src[i];
+            if z <= 0.0 {
+                continue;
+            }
+            let right = (u + 1 < w).then(|| src[i + 1]);
+            let down = (v + 1 < h).then(|| src[i + img.width]);
+            let far = [right, down]
+                .into_iter()
+                .flatten()
+                .filter(|zn| *zn > 0.0 && ((*zn - z) as f64).abs() > edge)
+                .fold(None, |acc: Option<f32>, zn| match acc {
+                    Some(a) if (a - z).abs() >= (zn - z).abs() => Some(a),
+                    _ => Some(zn),
+                });
+            if let Some(zn) = far {
+                if rng::uniform(&mut r) < p {
+                    let a = rng::uniform(&mut r) as f32;
+                    img.depth[i] = z + a * (zn - z);
+                }
+            }
+        }
+    }
+}
+
+/// The host's flying-pixel filter (issue 14) [m]: a pixel whose depth lies between those of
+/// two opposite neighbours (left/right or up/down) and more than this from each is a mixture
+/// of two surfaces, not a surface, and is dropped. A true edge pixel lies on one of the two
+/// surfaces (within the depth noise, < 1 mm at the task's 0.35 m), so it is kept; a flying
+/// pixel within this of a surface stays and counts as that surface's noise.
+pub const FLYING_PIXEL_GAP_M: f64 = 0.01;
+
+/// Whether pixel (u, v) of `img` is a flying pixel by [`FLYING_PIXEL_GAP_M`]. O(1).
+pub fn is_flying(img: &DepthImage, u: usize, v: usize) -> bool {
+    let at = |u: usize, v: usize| img.depth[v * img.width + u] as f64;
+    let z = at(u, v);
+    let between = |a: f64, b: f64| {
+        a > 0.0 && b > 0.0 && z > a.min(b) + FLYING_PIXEL_GAP_M && z < a.max(b) - FLYING_PIXEL_GAP_M
+    };
+    (u > 0 && u + 1 < img.real_width && between(at(u - 1, v), at(u + 1, v)))
+        || (v > 0 && v + 1 < img.real_height && between(at(u, v - 1), at(u, v + 1)))
+}
+
 impl DepthCamera {
     pub fn new(model: &scene::Camera) -> Self {
         DepthCamera {
@@ -607,6 +661,9 @@ impl DepthCamera {
                 });
             }
         });
+        if let Some(edge) = cam.flying_edge_m {
+            flying_pixels(&mut img, edge, cam.flying_p, seed, frame_index);
+        }
         img
     }
 
@@ -626,7 +683,7 @@ impl DepthCamera {
             for u in 0..img.real_width {
                 let i = v * img.width + u;
                 let z = img.depth[i] as f64;
-                if z <= 0.0 {
+                if z <= 0.0 || is_flying(img, u, v) {
                     continue;
                 }
                 let x = u as f64 * d + 0.5 * (d - 1.0);
@@ -666,6 +723,8 @@ mod tests {
             far: 3.0,
             noise_z2: 0.0,
             dropout: 0.0,
+            flying_edge_m: None,
+            flying_p: 0.0,
             fps: 30.0,
             latency_s: 0.0,
         }

@@ -77,6 +77,10 @@ impl CoreBrain {
             },
             clearance_damped: tel.clearance.damped,
             unveil_inexact_cycles: tel.unveil_inexact_cycles,
+            p_gd: tel.p_gd,
+            n_c: tel.n_c,
+            tare: tel.tare.as_str(),
+            force_window: tel.force_window.as_str(),
         }
     }
 }

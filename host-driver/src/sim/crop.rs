@@ -170,6 +170,11 @@ pub struct ForceSensor {
     bias: Option<Vec3>,
     /// Extra σ per axis [N] and its own stream (`None`: none).
     extra: Option<(f64, Gauss)>,
+    /// Hardware profile (issue 14): the reading's first-order response to the true force
+    /// (gain per sample, state), and the post-tare bias with its drift (direction, bias [N],
+    /// drift per sample [N]).
+    response: Option<(f64, Option<Vec3>)>,
+    drift: Option<(Vec3, f64, f64)>,
 }
 
 impl ForceSensor {
@@ -179,7 +184,36 @@ impl ForceSensor {
             g: Gauss::new(rng::stream(seed, Stream::Force, 0)),
             bias: None,
             extra: None,
+            response: None,
+            drift: None,
         }
+    }
+
+    /// The hardware profile's sensor (issue 14): the reading follows the true force through
+    /// a first-order lag of `bandwidth_hz` (None: at once) sampled every `dt` [s], and carries
+    /// a bias of `bias_n` [N] along a direction drawn from the run's `seed` that grows by
+    /// `drift_n_per_s` [N/s]. Zero/None values change nothing, bit for bit.
+    pub fn with_profile(
+        mut self,
+        bandwidth_hz: Option<f64>,
+        bias_n: f64,
+        drift_n_per_s: f64,
+        dt: f64,
+        seed: u64,
+    ) -> Self {
+        self.response = bandwidth_hz.map(|b| {
+            let tau = 1.0 / (2.0 * core::f64::consts::PI * b);
+            (1.0 - libm::exp(-dt / tau), None)
+        });
+        if bias_n != 0.0 || drift_n_per_s != 0.0 {
+            let mut g = Gauss::new(rng::stream(seed, Stream::ForceBias, 0));
+            let mut d = Vec3::new(g.sample(), g.sample(), g.sample());
+            if d.norm() < 1e-9 {
+                d = Vec3::z();
+            }
+            self.drift = Some((d.normalize(), bias_n, drift_n_per_s * dt));
+        }
+        self
     }
 
     /// A worse sensor: every reading is off by `bias` [N] (world frame: the tare was taken
@@ -199,6 +233,26 @@ impl ForceSensor {
 
     /// One reading of the true force `f` [N].
     pub fn read(&mut self, f: Vec3) -> Vec3 {
+        let f = match self.response.as_mut() {
+            Some((a, y)) => {
+                let v = match *y {
+                    None => f,
+                    Some(p) => p + (f - p) * *a,
+                };
+                *y = Some(v);
+                v
+            }
+            None => f,
+        };
+        if let Some((d, b, step)) = self.drift.as_mut() {
+            let now = *d * *b;
+            *b += *step;
+            return self.read_noisy(f) + now;
+        }
+        self.read_noisy(f)
+    }
+
+    fn read_noisy(&mut self, f: Vec3) -> Vec3 {
         let n = self.noise_n;
         let mut r = f + Vec3::new(
             n * self.g.sample(),

@@ -9,3 +9,4 @@ pub mod crop;
 pub mod rng;
 pub mod runner;
 pub mod scene;
+pub mod truth;

@@ -25,6 +25,11 @@ pub enum Stream {
     ForceNoiseExtra = 8,
     /// Lost camera frames.
     FrameDrop = 9,
+    /// Flying pixels at depth edges (hardware profile, issue 14): one stream per frame.
+    FlyingPixels = 10,
+    /// The profile's force bias direction and the RTDE time-stamp jitter (issue 14).
+    ForceBias = 11,
+    RtdeJitter = 12,
 }
 
 /// A ChaCha8 generator for (seed, purpose, index).

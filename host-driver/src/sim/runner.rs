@@ -26,13 +26,13 @@
 
 use crate::campaign::Perturbation;
 use crate::report::figures::FreeSpaceView;
-use crate::report::summary::{Summary, VisibleStemPoints};
+use crate::report::summary::{Summary, Truth, VisibleStemPoints};
 use crate::report::trace::TraceRow;
 use crate::sim::arm::{self, SimArm};
 use crate::sim::camera::{
     hand_eye_error, DepthCamera, DepthImage, FrameLoss, Geometry, Kind, Solid,
 };
-use crate::sim::crop::{Crop, ForceSensor, StemState, WindField};
+use crate::sim::crop::{Crop, ForceSensor, WindField};
 use crate::sim::rng::{self, Gauss, Stream};
 use crate::sim::scene::Scene;
 use anyhow::{bail, Context, Result};
@@ -80,6 +80,13 @@ pub struct BrainStep {
     pub clearance_damped: bool,
     /// Cycles so far whose unveiling term was not exact (the controller's count).
     pub unveil_inexact_cycles: u32,
+    /// The controller's grasp target p_gd and direction n_c (its decisions; the truth's
+    /// projected error is measured against them).
+    pub p_gd: Option<Vec3>,
+    pub n_c: Option<Vec3>,
+    /// The force channel's re-tare status and latest window verdict (issue 14).
+    pub tare: &'static str,
+    pub force_window: &'static str,
 }
 
 /// The stem model and free space of one frame, for Fig. 2 (all in {0}).
@@ -358,6 +365,73 @@ fn free_view(
     v
 }
 
+/// The world's truth at the end of a run (issue 14, [`crate::sim::truth`]): the world's
+/// `crop`, `wind`, true grasping-arm kinematics and joints, true camera pose (`kin_c`, `q_c`,
+/// the hand–eye `mount_error`), the true `tension` [N] at the end and over the last hold
+/// (`tension_hist`: (t, tension)), and the controller's chosen `p_gd`, `n_c`.
+#[allow(clippy::too_many_arguments)]
+pub fn world_truth(
+    scene: &Scene,
+    crop: &Crop,
+    wind: &WindField,
+    kin_g_true: &ArmKinematics,
+    q_g: &[f64; 6],
+    kin_c: &ArmKinematics,
+    q_c: &[f64; 6],
+    mount_error: Option<&Isometry3<f64>>,
+    tension: f64,
+    tension_hist: &VecDeque<(f64, f64)>,
+    p_gd: Option<Vec3>,
+    n_c: Option<Vec3>,
+    t_end: f64,
+    seed: u64,
+) -> Truth {
+    use crate::sim::truth::{angle, projected_error, stem_free_radius};
+    let solids_now = solids(scene, crop, wind, kin_g_true, q_g, t_end);
+    let geo = Geometry::new(&solids_now);
+    let pose_g = kin_g_true.fk(q_g);
+    let p_top = pose_g.translation.vector;
+    let r_g = pose_g.rotation.to_rotation_matrix();
+    let y_g: Vec3 = r_g.matrix().column(1).into_owned();
+    let dir = p_top - crop.base();
+    let (t_min, t_max) = tension_hist
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), (_, x)| {
+            (a.min(*x), b.max(*x))
+        });
+    // A noiseless, hole-free render from the true camera pose: what the camera could see.
+    let mut ideal_cam = scene.camera.clone();
+    ideal_cam.noise_z2 = 0.0;
+    ideal_cam.dropout = 0.0;
+    ideal_cam.flying_edge_m = None;
+    let mut cam = DepthCamera::new(&ideal_cam);
+    cam.threads = 1;
+    let pose_c = match mount_error {
+        Some(d) => kin_c.fk(q_c) * d,
+        None => kin_c.fk(q_c),
+    };
+    let img = cam.render(&geo, &pose_c, seed, 1 << 40, false);
+    let visible = (0..img.real_height)
+        .flat_map(|v| (0..img.real_width).map(move |u| (u, v)))
+        .filter(|(u, v)| {
+            let i = v * img.width + u;
+            img.stem[i] && img.depth[i] > 0.0
+        })
+        .count() as u32;
+    Truth {
+        tension_n: tension,
+        tension_min_n: if t_min.is_finite() { t_min } else { 0.0 },
+        tension_max_n: if t_max.is_finite() { t_max } else { 0.0 },
+        alignment_deg: angle(&y_g, &dir).to_degrees(),
+        position_error_m: p_gd
+            .zip(n_c)
+            .map(|(p_gd, n_c)| projected_error(p_top, p_gd, n_c)),
+        visible_stem_points: visible,
+        stem_free_radius_m: stem_free_radius(&geo, &crop.segments(p_top)),
+        torn: crop.torn,
+    }
+}
+
 /// Runs `scene` around `brain` with the controller configuration's period `dt` [s], ROI radius
 /// `r` [m] and desired force `f_d` [N] (for the summary and the figures).
 pub fn run(
@@ -376,7 +450,8 @@ pub fn run(
     if let Err(e) = pert.validate() {
         bail!("{e}");
     }
-    let scene_perturbed = scene.perturbed(&pert);
+    // Issue 14: the scene's hardware profile first, then the campaign's perturbation on it.
+    let scene_perturbed = scene.with_own_hardware().perturbed(&pert);
     let scene = &scene_perturbed;
     let seed = opts.seed.unwrap_or(scene.seed);
     let duration = opts.duration.unwrap_or(scene.duration_s);
@@ -416,11 +491,16 @@ pub fn run(
     let mut noise_c = Gauss::new(rng::stream(seed, Stream::CameraArm, 0));
     let mut noise_g = Gauss::new(rng::stream(seed, Stream::GraspArm, 0));
     let mut crop = Crop::new(&scene.stem, &scene.bunch);
-    let mut sensor = ForceSensor::new(scene.force_sensor.noise_n, seed).with_errors(
-        pert.force_bias_n,
-        pert.force_noise_extra_n,
-        seed,
-    );
+    let fs = &scene.force_sensor;
+    let mut sensor = ForceSensor::new(fs.noise_n, seed)
+        .with_errors(pert.force_bias_n, pert.force_noise_extra_n, seed)
+        .with_profile(fs.bandwidth_hz, fs.bias_n, fs.drift_n_per_s, dt, seed);
+    // RTDE timing jitter (issue 14): the controller's time stamp lags the cycle.
+    let jitter = scene.robot.rtde_jitter_s.min(0.5 * dt);
+    let mut jitter_rng = (jitter > 0.0).then(|| rng::stream(seed, Stream::RtdeJitter, 0));
+    // The true tension of the last `acceptance.hold_s` (issue 14).
+    let hold_s = scene.acceptance.hold_s;
+    let mut tension_hist: VecDeque<(f64, f64)> = VecDeque::new();
     let mount_error = hand_eye_error(&pert.hand_eye_translation_m, &pert.hand_eye_rotation_rad);
     let mut frame_loss = FrameLoss::new(pert.dropped_frame_rate, seed);
     let wind = WindField::new(scene.wind.as_ref(), scene.leaves.len(), seed);
@@ -526,7 +606,18 @@ pub fn run(
             qd_g: qd_g_m,
             f: [f_meas.x, f_meas.y, f_meas.z],
         };
-        let step = brain.step(&m, t);
+        let t_ctl = match jitter_rng.as_mut() {
+            Some(r) => t + jitter * rng::uniform(r),
+            None => t,
+        };
+        let step = brain.step(&m, t_ctl);
+        tension_hist.push_back((t, stem_state.tension));
+        while tension_hist
+            .front()
+            .is_some_and(|(t0, _)| *t0 < t - hold_s - 1e-9)
+        {
+            tension_hist.pop_front();
+        }
         if first_stem_points.is_none() && n > 0 {
             first_stem_points = Some(step.stem_points);
         }
@@ -639,11 +730,36 @@ pub fn run(
         let t_end = rows.last().map(|r| r.t).unwrap_or(0.0);
         views.push((format!("(c) end, t = {t_end:.2} s"), img));
     }
-    let StemState { .. } = stem_state;
+    let t_end = rows.last().map(|r| r.t).unwrap_or(0.0);
+    let truth = world_truth(
+        scene,
+        &crop,
+        &wind,
+        &kin_g_true,
+        &arm_g.q,
+        &kin_c,
+        &arm_c.q,
+        mount_error.as_ref(),
+        stem_state.tension,
+        &tension_hist,
+        last_step.p_gd,
+        last_step.n_c,
+        t_end,
+        seed,
+    );
+    let success = crate::sim::truth::judge(precut_time.is_some(), &truth, &scene.acceptance, f_d);
     let sim_time = cycles as f64 * dt;
     let reason = reason.unwrap_or_else(|| {
+        let why = if last_step.phase == "bimanual" {
+            format!(
+                " (force window: {}, re-tare: {})",
+                last_step.force_window, last_step.tare
+            )
+        } else {
+            String::new()
+        };
         format!(
-            "duration of {duration:.1} s elapsed in phase {} before the pre-cut state",
+            "duration of {duration:.1} s elapsed in phase {}{why} before the pre-cut state",
             last_step.phase
         )
     });
@@ -683,6 +799,13 @@ pub fn run(
         cycles,
         points_refused: refused,
         final_phase: last_step.phase.to_string(),
+        hardware: scene.hardware.as_str().to_string(),
+        force_check: crate::report::summary::ForceCheck {
+            tare: last_step.tare.to_string(),
+            last_window: last_step.force_window.to_string(),
+        },
+        truth,
+        success,
     };
     let free_view = fig2.unwrap_or_else(|| {
         let mut v = FreeSpaceView {

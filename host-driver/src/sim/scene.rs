@@ -97,6 +97,108 @@ pub struct Scene {
     pub force_sensor: ForceSensor,
     /// What the scene is expected to end with (asserted by the scenario tests).
     pub expect: Expect,
+    /// The sensors' hardware profile (issue 14): `ideal` (default) = the models as this file
+    /// gives them; `ur5e-d415` = the real cell's figures (`docs/hardware.md`) replace them.
+    #[serde(default)]
+    pub hardware: Hardware,
+    /// The judge's acceptance band for `success.true` (issue 14); defaults in the README.
+    #[serde(default)]
+    pub acceptance: Acceptance,
+}
+
+/// A hardware profile of the sensors.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Hardware {
+    /// The scene file's own sensor models (the paper reproduction).
+    #[default]
+    Ideal,
+    /// A UR5e with its built-in wrist F/T sensor, RTDE at 500 Hz, a D415 at 848×480.
+    Ur5eD415,
+}
+
+impl Hardware {
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            Hardware::Ideal => "ideal",
+            Hardware::Ur5eD415 => "ur5e-d415",
+        }
+    }
+    /// By name (`ideal`, `ur5e-d415`).
+    pub fn parse(s: &str) -> Result<Hardware> {
+        match s {
+            "ideal" => Ok(Hardware::Ideal),
+            "ur5e-d415" => Ok(Hardware::Ur5eD415),
+            _ => bail!("hardware {s:?} is not a profile (ideal, ur5e-d415)"),
+        }
+    }
+}
+
+/// The ur5e-d415 profile's figures; each with its source in `docs/hardware.md` (G = a guess,
+/// swept by the default campaign).
+pub mod ur5e_d415 {
+    /// D415 stereo baseline [m] (datasheet).
+    pub const BASELINE_M: f64 = 0.055;
+    /// Subpixel (disparity RMS) [px] (Intel's depth-tuning white paper: 0.08 typical).
+    pub const SUBPIXEL_PX: f64 = 0.08;
+    /// Share of valid pixels lost as holes (G).
+    pub const HOLES: f64 = 0.03;
+    /// Depth jump between neighbouring pixels above which a pixel is a flying pixel [m] (G).
+    pub const FLYING_EDGE_M: f64 = 0.02;
+    /// Probability that a pixel at such an edge flies (reads a depth between the two) (G, no
+    /// source; 0 at the nominal point: already 0.02 stops the dense canopy, so the campaign
+    /// sweeps it and `docs/hardware.md` names it a limit).
+    pub const FLYING_P: f64 = 0.0;
+    /// Capture-to-host latency of a depth frame [s] (G: two frames at 30 fps).
+    pub const FRAME_LATENCY_S: f64 = 0.066;
+    /// F/T noise σ per axis at the 500 Hz RTDE rate [N] (G: UR's "precision 3.5 N" read as 3σ).
+    pub const FORCE_NOISE_N: f64 = 1.2;
+    /// F/T bandwidth (first-order response of the reading to the true force) [Hz] (G).
+    pub const FORCE_BANDWIDTH_HZ: f64 = 100.0;
+    /// Bias left after the tare, magnitude (direction drawn per seed) [N] (G, within UR's
+    /// "accuracy 4.0 N").
+    pub const FORCE_BIAS_N: f64 = 1.0;
+    /// Drift of that bias over a task [N/s] (G).
+    pub const FORCE_DRIFT_N_PER_S: f64 = 0.01;
+    /// Joint encoder noise σ [rad] (G).
+    pub const Q_NOISE_RAD: f64 = 2e-5;
+    /// RTDE timing jitter: the controller's time stamp lags the cycle by U(0, this) [s] (G).
+    pub const RTDE_JITTER_S: f64 = 0.0002;
+}
+
+/// The judge's band: `success.true` needs all of it (issue 14). Part of the world, never of
+/// the controller's configuration.
+#[derive(Clone, Debug, Deserialize, serde::Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct Acceptance {
+    /// True tension ≥ this × f_d over the whole hold (default 0.67).
+    pub tension_min_factor: f64,
+    /// True tension ≤ this × f_d over the whole hold (default 1.5).
+    pub tension_max_factor: f64,
+    /// angle(y_g, true stem direction) ≤ this [deg] (default 3).
+    pub alignment_max_deg: f64,
+    /// True projected position error ≤ this [m] (default 0.005).
+    pub position_error_max_m: f64,
+    /// Room for the cutter: obstacle-free radius around the true stem ≥ this [m] (default 0.01).
+    pub stem_free_radius_min_m: f64,
+    /// The hold over which the tension is judged [s] (default 0.5, the paper's precut_hold).
+    pub hold_s: f64,
+    /// Why this scene sets its own thresholds, if it does.
+    pub reason: Option<String>,
+}
+
+impl Default for Acceptance {
+    fn default() -> Self {
+        Acceptance {
+            tension_min_factor: 0.67,
+            tension_max_factor: 1.5,
+            alignment_max_deg: 3.0,
+            position_error_max_m: 0.005,
+            stem_free_radius_min_m: 0.010,
+            hold_s: 0.5,
+            reason: None,
+        }
+    }
 }
 
 /// The stem: two segments from its base on the branch to the bunch top (the gripper's {G}
@@ -229,6 +331,12 @@ pub struct Camera {
     pub fps: f64,
     /// Capture-to-controller latency [s].
     pub latency_s: f64,
+    /// Flying pixels: where neighbouring depths differ by more than this [m], a pixel reads a
+    /// depth between the two with probability `flying_p`. `null` = none.
+    #[serde(default)]
+    pub flying_edge_m: Option<f64>,
+    #[serde(default)]
+    pub flying_p: f64,
 }
 
 /// The UR5e models, both arms alike.
@@ -249,6 +357,10 @@ pub struct Robot {
     /// σ of the measured joint positions [rad] and velocities [rad/s].
     pub q_noise: f64,
     pub qd_noise: f64,
+    /// RTDE timing jitter: the time stamp the controller gets lags the cycle by U(0, this)
+    /// [s] (< the control period). Default 0.
+    #[serde(default)]
+    pub rtde_jitter_s: f64,
 }
 
 /// The tared force sensor: f = the force the gripper applies to the crop, world frame.
@@ -257,6 +369,15 @@ pub struct Robot {
 pub struct ForceSensor {
     /// σ per axis [N].
     pub noise_n: f64,
+    /// Bandwidth of the reading's response to the true force [Hz]; `null` = instantaneous.
+    #[serde(default)]
+    pub bandwidth_hz: Option<f64>,
+    /// Bias left after the tare [N] (magnitude; direction drawn per seed). Default 0.
+    #[serde(default)]
+    pub bias_n: f64,
+    /// Drift of that bias along its direction [N/s]. Default 0.
+    #[serde(default)]
+    pub drift_n_per_s: f64,
 }
 
 /// The outcome the scenario suite asserts.
@@ -341,7 +462,39 @@ impl Scene {
         s.camera.latency_s += p.capture_latency_extra_s;
         s.stem.stiffness *= p.stem_stiffness_scale;
         s.stem.tear_force *= p.tear_force_scale;
+        s.force_sensor.drift_n_per_s += p.force_drift_extra_n_per_s;
+        s.camera.flying_p = (s.camera.flying_p + p.flying_pixel_extra).min(1.0);
         s
+    }
+
+    /// This scene's world under the hardware profile `h` (issue 14): `ideal` returns it
+    /// unchanged; `ur5e-d415` replaces the sensor models with the figures of
+    /// [`ur5e_d415`] (depth σ = subpixel·z²/(f·B) with the scene's own f).
+    pub fn with_hardware(&self, h: Hardware) -> Scene {
+        let mut s = self.clone();
+        s.hardware = h;
+        if h == Hardware::Ur5eD415 {
+            use ur5e_d415 as p;
+            s.camera.noise_z2 = p::SUBPIXEL_PX / (s.camera.fx * p::BASELINE_M);
+            s.camera.dropout = p::HOLES;
+            s.camera.flying_edge_m = Some(p::FLYING_EDGE_M);
+            s.camera.flying_p = p::FLYING_P;
+            s.camera.latency_s = p::FRAME_LATENCY_S;
+            s.force_sensor = ForceSensor {
+                noise_n: p::FORCE_NOISE_N,
+                bandwidth_hz: Some(p::FORCE_BANDWIDTH_HZ),
+                bias_n: p::FORCE_BIAS_N,
+                drift_n_per_s: p::FORCE_DRIFT_N_PER_S,
+            };
+            s.robot.q_noise = p::Q_NOISE_RAD;
+            s.robot.rtde_jitter_s = p::RTDE_JITTER_S;
+        }
+        s
+    }
+
+    /// The scene as its own `hardware` field says ([`Scene::with_hardware`]).
+    pub fn with_own_hardware(&self) -> Scene {
+        self.with_hardware(self.hardware)
     }
 
     /// Checks every rule and reports all broken ones at once.
@@ -462,6 +615,38 @@ impl Scene {
             "must be in (0, 500]",
         );
         c.nonneg(k.latency_s, "camera.latency_s");
+        if let Some(e) = k.flying_edge_m {
+            c.pos(e, "camera.flying_edge_m");
+        }
+        c.rule(
+            (0.0..=1.0).contains(&k.flying_p),
+            "camera.flying_p",
+            "must be in [0, 1]",
+        );
+        let fs = &self.force_sensor;
+        if let Some(b) = fs.bandwidth_hz {
+            c.pos(b, "force_sensor.bandwidth_hz");
+        }
+        c.nonneg(fs.bias_n, "force_sensor.bias_n");
+        c.rule(
+            fs.drift_n_per_s.is_finite(),
+            "force_sensor.drift_n_per_s",
+            "must be finite",
+        );
+        let a = &self.acceptance;
+        c.nonneg(a.tension_min_factor, "acceptance.tension_min_factor");
+        c.rule(
+            a.tension_max_factor.is_finite() && a.tension_max_factor > a.tension_min_factor,
+            "acceptance.tension_max_factor",
+            "must be > acceptance.tension_min_factor",
+        );
+        c.pos(a.alignment_max_deg, "acceptance.alignment_max_deg");
+        c.pos(a.position_error_max_m, "acceptance.position_error_max_m");
+        c.nonneg(
+            a.stem_free_radius_min_m,
+            "acceptance.stem_free_radius_min_m",
+        );
+        c.nonneg(a.hold_s, "acceptance.hold_s");
         c.rule(k.latency_s <= 1.0, "camera.latency_s", "must be <= 1");
         let r = &self.robot;
         c.pos(r.speedj_acceleration, "robot.speedj_acceleration");
@@ -480,6 +665,12 @@ impl Scene {
             "must be in (0, 1]",
         );
         c.nonneg(r.q_noise, "robot.q_noise");
+        c.nonneg(r.rtde_jitter_s, "robot.rtde_jitter_s");
+        c.rule(
+            r.rtde_jitter_s <= 0.001,
+            "robot.rtde_jitter_s",
+            "must be <= 0.001 s (half the 2 ms period)",
+        );
         c.nonneg(r.qd_noise, "robot.qd_noise");
         c.nonneg(self.force_sensor.noise_n, "force_sensor.noise_n");
         if !self.expect.reached_precut {
