@@ -9,7 +9,10 @@
 #   the reach/unveil phase with the stem visible in most frames.
 # - fault-<name>.trace: the mock-up with one core fault provoked from t = 0.1 s by changing
 #   what the core is handed (`precut record --inject`, sizes from the configuration), until
-#   0.4 s: one trace per fault the core latches.
+#   0.4 s: one trace per fault the core latches. The clearance is provoked from t = 0 (the arm
+#   starts in the faulty pose): a reading that jumps there mid-run is an implausible
+#   measurement, and the trace would latch that fault instead. The force limit is reached by a
+#   ramp the plausibility screen accepts.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build -q -p precut-host --bin precut
@@ -21,13 +24,17 @@ for scene in mockup-vine open-stem wire-near-stem; do
 done
 for fault in non-finite time-backwards frame-timeout force-limit joint-margin clearance; do
     duration=0.4
+    at=0.1
+    if [ "$fault" = clearance ]; then
+        at=0
+    fi
     # The frame timeout needs safety.frame_timeout without frames, read from the configuration.
     if [ "$fault" = frame-timeout ]; then
         timeout=$(grep -o '"frame_timeout": *[0-9.e-]*' fixtures/config/paper.json | grep -o '[0-9.e-]*$')
         duration=$(awk -v t="$timeout" 'BEGIN { printf "%.3f", 0.1 + t + 0.3 }')
     fi
     target/debug/precut record --scene mockup-vine --duration "$duration" --level 9 \
-        --inject "$fault" --inject-at 0.1 --out "fixtures/golden/fault-$fault.trace"
+        --inject "$fault" --inject-at "$at" --out "fixtures/golden/fault-$fault.trace"
     echo
 done
 du -b fixtures/golden/*.trace

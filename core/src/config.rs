@@ -2,7 +2,7 @@
 //! ([`Config::from_json`]); after that the per-cycle path trusts it.
 //!
 //! The JSON is nested by section (`perception`, `camera_arm`, `grasp_arm`, `coordination`,
-//! `safety`, `joint_space`, `arms`). Every field is required, unknown fields are an error, and each
+//! `safety`, `joint_space`, `arms`). Every field is required (but the `plausibility` section, whose absence means paper.json's values), unknown fields are an error, and each
 //! bad value gets its own [`ConfigError::Invalid`] naming the field and the rule it broke, e.g.
 //! `camera_arm.r must be > 0`. `fixtures/config/paper.json` holds the paper's lab values.
 
@@ -539,6 +539,50 @@ impl ForceChannel {
     }
 }
 
+// ------------------------------------------------------------------ plausibility (issue 19)
+
+/// Implausible measurements ([`crate::plausible`]): a reading no arm or crop can produce (a
+/// corrupted package: RTDE has no checksum and TCP's is weak) is not used. The controller keeps
+/// the last plausible reading for that cycle; more than `max_rejected` rejected cycles in a row
+/// is the fault `implausible_measurement`.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Plausibility {
+    /// Factor on the kinematic bounds (≥ 1). Default 2: the loop's clock and the arm's
+    /// sampling instants differ by up to one period, so a package can carry two periods of
+    /// motion where one was expected; 2 covers that and a speed overshoot of the arm.
+    pub joint_step_margin: f64,
+    /// Added to the joint position bound [rad]. Default 1e-3: above encoder noise (~1e-5 rad)
+    /// and the emulator's rounding; an undetected error below it moves the tool < 1 mm at the
+    /// UR5e's 0.85 m reach, far inside `clearance.clearance_stop` (20 mm).
+    pub joint_step_floor: f64,
+    /// Added to the joint velocity bounds [rad/s]. Default 0.05: above the velocity noise of a
+    /// UR5e at rest (~1e-3 rad/s); smaller than the slowest joint's qdd_max·dt·10.
+    pub joint_speed_floor: f64,
+    /// Largest change of the tared force between two accepted readings [N]. Default 20: a stem
+    /// that tears at `safety.force_limit` (15 N) drops by at most that in one cycle; 5 N more
+    /// for the sensor's noise (UR e-Series: ±3.5 N) and a contact transient. A real step larger
+    /// than this still ends in a fault: `max_rejected` cycles later.
+    pub force_step_max: f64,
+    /// Rejected cycles in a row that are a fault. Default 5 (10 ms at 500 Hz): one corrupted
+    /// package costs one held cycle; a reading that stays implausible is a broken sensor or
+    /// link and stops both arms within 10 ms (the host's stall bound is 20 ms).
+    pub max_rejected: u32,
+}
+
+impl Default for Plausibility {
+    /// The values of `fixtures/config/paper.json` (reasons on each field).
+    fn default() -> Self {
+        Plausibility {
+            joint_step_margin: 2.0,
+            joint_step_floor: 0.001,
+            joint_speed_floor: 0.05,
+            force_step_max: 20.0,
+            max_rejected: 5,
+        }
+    }
+}
+
 /// The whole configuration. Construct it with [`Config::from_json`] (or build it and call
 /// [`Config::validate`]); the controller only accepts a validated one.
 #[derive(Clone, Copy, Debug, PartialEq, Deserialize, Serialize)]
@@ -553,6 +597,10 @@ pub struct Config {
     pub arms: Arms,
     pub clearance: Clearance,
     pub force_channel: ForceChannel,
+    /// The one optional section: configurations written before it existed (the golden traces'
+    /// headers) read with the defaults of `paper.json`.
+    #[serde(default)]
+    pub plausibility: Plausibility,
 }
 
 /// Length of the parser message kept in [`ConfigError::Parse`].
@@ -956,6 +1004,21 @@ impl Config {
 
         self.clearance.check(&mut c);
 
+        let pl = &self.plausibility;
+        c.rule(
+            pl.joint_step_margin.is_finite() && pl.joint_step_margin >= 1.0,
+            "plausibility.joint_step_margin",
+            "must be >= 1",
+        );
+        c.positive(pl.joint_step_floor, "plausibility.joint_step_floor");
+        c.positive(pl.joint_speed_floor, "plausibility.joint_speed_floor");
+        c.positive(pl.force_step_max, "plausibility.force_step_max");
+        c.rule(
+            pl.max_rejected >= 1,
+            "plausibility.max_rejected",
+            "must be >= 1",
+        );
+
         match c.first {
             Some(e) => Err(e),
             None => Ok(()),
@@ -988,6 +1051,7 @@ mod schema {
                 "arms",
                 "clearance",
                 "force_channel",
+                "plausibility",
             ],
         ),
         (
@@ -1104,6 +1168,16 @@ mod schema {
         ("clearance.links.wrist_3", LINK),
         ("clearance.camera_tool", TOOL),
         ("clearance.grasp_tool", TOOL),
+        (
+            "plausibility",
+            &[
+                "joint_step_margin",
+                "joint_step_floor",
+                "joint_speed_floor",
+                "force_step_max",
+                "max_rejected",
+            ],
+        ),
     ];
 
     /// Deepest object nesting the schema has (+ slack); deeper input is not analysed.

@@ -22,6 +22,7 @@ use crate::force_channel::{ForceWindow, LowPass, Tare, TareStatus, WindowVerdict
 use crate::grasp::{self, ForceIntegral};
 use crate::kinematics::{self, ArmKinematics};
 use crate::perception::{self, Percept, PerceptionScratch};
+use crate::plausible::Screen;
 use crate::reach::{self, RoiFilter};
 use crate::safety::{self, Arm, Fault};
 use crate::unveil::{PairIndex, UnveilFilter, UnveilStatus};
@@ -154,6 +155,8 @@ pub struct Controller {
     /// Cycles whose unveiling term was not exact (out of margin, truncated, not built).
     unveil_inexact_cycles: u32,
     clearance: ClearanceMonitor,
+    /// The plausibility screen in front of every cycle ([`crate::plausible`]).
+    screen: Screen,
     scratch: PerceptionScratch,
     pairs: PairIndex,
 }
@@ -220,6 +223,7 @@ impl Controller {
             p_c_last: None,
             unveil_inexact_cycles: 0,
             clearance: ClearanceMonitor::new(cfg),
+            screen: Screen::default(),
             scratch,
             pairs: PairIndex::new(),
         })
@@ -233,6 +237,11 @@ impl Controller {
     /// The current phase.
     pub fn phase(&self) -> Phase {
         self.phase
+    }
+
+    /// The plausibility screen: readings rejected in a row and in total, the latest reason.
+    pub fn screen(&self) -> &Screen {
+        &self.screen
     }
 
     /// The unveiling pair index built by the latest accepted frame (read-only: build status,
@@ -288,6 +297,10 @@ impl Controller {
     /// One control cycle at time `t` [s]: phase rules, V_c (4)–(12) and (18), V_g (13)–(17),
     /// eq. (1) per arm with DLS, joint speed and acceleration limits, and the faults.
     ///
+    /// A reading that breaks a plausibility rule ([`crate::plausible`]) is replaced by the last
+    /// plausible one; more than `plausibility.max_rejected` in a row latch
+    /// [`Fault::ImplausibleMeasurement`].
+    ///
     /// Bounded work: two UR5e FK + Jacobian evaluations, two 6×6 DLS solves (fixed-iteration
     /// eigen-solver), the unveiling sum over the pair-index prefix (≤ [`PAIR_CAP`] pair terms,
     /// plus one ray and one cross product per pivot, ≤ [`STEM_CAP`]), and O(1) for the rest.
@@ -326,6 +339,15 @@ impl Controller {
         };
         self.t_prev = Some(t);
         let t_start = *self.t_start.get_or_insert(t);
+        // Implausible readings (issue 19): use the last plausible one instead; a streak is a
+        // fault. A corrupted reading never reaches the laws below.
+        let m = &self
+            .screen
+            .pass(m, t, &self.cfg.joint_space, &self.cfg.plausibility);
+        if self.screen.streak > self.cfg.plausibility.max_rejected {
+            self.latch(Fault::ImplausibleMeasurement, t);
+            return self.stop_command(Telemetry::default());
+        }
 
         // --- kinematics -----------------------------------------------------------------------
         let (t_c, j_c) = self.kin_c.fk_and_jacobian(&m.q_c);
@@ -844,6 +866,15 @@ mod tests {
     /// Drives the loop into motion, provokes a fault with `provoke`, and checks the fault is
     /// latched and both arms come to rest within the acceleration limit and stay there.
     fn provoke(expect: Fault, provoke: impl Fn(&mut Measurements, &mut f64, usize)) {
+        provoke_from(500, expect, provoke)
+    }
+
+    /// [`provoke`], with the provocation from cycle `from` on.
+    fn provoke_from(
+        from: usize,
+        expect: Fault,
+        provoke: impl Fn(&mut Measurements, &mut f64, usize),
+    ) {
         let mut w = World::new(3);
         let mut ctl = Box::new(Controller::new(&w.cfg, w.p_sb).unwrap());
         let mut frame = Box::new(Frame::new());
@@ -852,7 +883,7 @@ mod tests {
         let mut t = 0.0;
         let mut fault_at = None;
         let mut prev = [0.0f64; 12];
-        for k in 0..3000usize {
+        for k in 0..6000usize {
             t = k as f64 * dt;
             if k % 17 == 0 && fault_at.is_none() {
                 w.frame(t, &mut frame);
@@ -860,7 +891,7 @@ mod tests {
             }
             let mut m = w.measurements();
             let mut tt = t;
-            if k >= 500 {
+            if k >= from {
                 provoke(&mut m, &mut tt, k);
             }
             let cmd = ctl.step(&m, tt);
@@ -895,6 +926,27 @@ mod tests {
         }
         let _ = t;
         panic!("fault {expect:?} never fired");
+    }
+
+    /// Moves a reading from its true value towards `target` by 0.9 mrad per cycle from k = 500
+    /// (within the plausibility bound of a joint at rest, 1.13 mrad).
+    fn walk_to(q: &mut f64, target: f64, k: usize) {
+        let step = 9e-4 * (k - 500) as f64;
+        let d = target - *q;
+        *q += d.signum() * step.min(d.abs());
+    }
+
+    #[test]
+    fn a_reading_that_jumps_is_held_and_a_lasting_jump_faults() {
+        // One flipped reading: held, the run goes on; a jump that stays: the fault.
+        provoke(Fault::ImplausibleMeasurement, |m, _, k| {
+            if k == 500 {
+                m.q_c[1] = f64::from_bits(m.q_c[1].to_bits() ^ (1 << 51));
+            }
+            if k >= 700 {
+                m.q_g[3] += 0.5;
+            }
+        });
     }
 
     fn w_q_max0() -> f64 {
@@ -943,21 +995,22 @@ mod tests {
     fn arm_below_the_ground_faults_and_stops() {
         // Shoulder lift +0.8 rad puts the camera arm's elbow under the table (z < 0): closer
         // than clearance_stop to the cell's ground half-space.
-        provoke(Fault::Clearance, |m, _, _| m.q_c[1] = 0.8);
+        // The reading walks there at 0.9 mrad per cycle: a jump would be implausible.
+        provoke(Fault::Clearance, |m, _, k| walk_to(&mut m.q_c[1], 0.8, k));
     }
 
     #[test]
     fn joint_driven_into_its_limit_faults_and_stops() {
         // Report the camera arm's base joint right at its upper limit: any motion towards it
-        // faults. (The command moves joint 1 as soon as the camera reaches.)
-        provoke(
+        // faults. (The command moves joint 1 as soon as the camera reaches.) From the first
+        // cycle on: a reading that jumped there later would be implausible.
+        provoke_from(
+            0,
             Fault::JointLimit {
                 arm: Arm::Camera,
                 joint: 0,
             },
-            |m, _, _| {
-                m.q_c[0] = w_q_max0() - 0.01;
-            },
+            |m, _, _| m.q_c[0] = w_q_max0() - 0.01,
         );
     }
 }

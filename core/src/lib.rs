@@ -42,6 +42,7 @@ pub mod grasp;
 pub mod kinematics;
 pub mod linalg;
 pub mod perception;
+pub mod plausible;
 pub mod reach;
 pub mod safety;
 pub mod stem;

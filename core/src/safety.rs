@@ -34,6 +34,9 @@ pub enum Fault {
     /// Two capsules (arm–arm, within one arm, or arm–cell) closer than
     /// `clearance.clearance_stop` (see [`crate::clearance`]).
     Clearance,
+    /// More than `plausibility.max_rejected` readings in a row broke a plausibility rule
+    /// (see [`crate::plausible`]): a broken sensor or link, or a corrupted stream.
+    ImplausibleMeasurement,
 }
 
 impl Fault {
@@ -51,6 +54,7 @@ impl Fault {
             } => "joint_limit_grasp",
             Fault::TimeBackwards => "time_backwards",
             Fault::Clearance => "clearance",
+            Fault::ImplausibleMeasurement => "implausible_measurement",
         }
     }
 }
@@ -73,6 +77,9 @@ impl core::fmt::Display for Fault {
             Fault::Clearance => {
                 f.write_str("fault: two capsules closer than clearance.clearance_stop")
             }
+            Fault::ImplausibleMeasurement => f.write_str(
+                "fault: more than plausibility.max_rejected implausible readings in a row",
+            ),
         }
     }
 }
@@ -134,6 +141,7 @@ mod tests {
             },
             Fault::TimeBackwards,
             Fault::Clearance,
+            Fault::ImplausibleMeasurement,
         ];
         for (i, a) in all.iter().enumerate() {
             for b in &all[i + 1..] {

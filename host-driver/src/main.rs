@@ -19,6 +19,9 @@ struct Cli {
     command: Command,
 }
 
+// Parsed once at start and matched once: the size of the largest variant (`run`'s arguments)
+// costs nothing, so it is not boxed.
+#[allow(clippy::large_enum_variant)]
 #[derive(Subcommand, Debug)]
 enum Command {
     /// Eq. (1) of one UR5e arm: tool pose T, Jacobian J and (with --twist) qdot = J†V.

@@ -97,6 +97,23 @@ pub struct RunArgs {
     pub grasp_rtde_port: u16,
     #[arg(long, default_value_t = port::SCRIPT)]
     pub grasp_script_port: u16,
+    /// With --sim: inject a fault between the loop and one arm, by a proxy on loopback:
+    /// KIND[=PARAM]@START[+DURATION] (seconds from the start), KIND one of delay=MS, jitter=MS,
+    /// stall, half-open, rst, segment, flip=FIELD/N (see docs/reliability.md).
+    #[arg(long, requires = "sim", value_name = "SPEC")]
+    pub fault: Option<String>,
+    /// The arm whose link the fault is on.
+    #[arg(long, requires = "fault", value_enum, default_value_t = FaultArm::Camera)]
+    pub fault_arm: FaultArm,
+    /// Seed of the fault's random choices (jitter, which packages and bits flip).
+    #[arg(long, requires = "fault", default_value_t = 1)]
+    pub fault_seed: u64,
+}
+
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum FaultArm {
+    Camera,
+    Grasp,
 }
 
 fn parse_vec3(s: &str) -> Result<[f64; 3], String> {
@@ -147,6 +164,16 @@ pub fn run(a: RunArgs) -> anyhow::Result<RunResult> {
     if a.stall_cycles == 0 {
         return Err(bad("--stall-cycles must be at least 1".into()));
     }
+    let fault = match &a.fault {
+        Some(spec) => Some(simworld::FaultSetup {
+            plan: crate::faultnet::FaultPlan::parse(spec, a.fault_seed).map_err(bad)?,
+            arm: match a.fault_arm {
+                FaultArm::Camera => r#loop::Which::Camera,
+                FaultArm::Grasp => r#loop::Which::Grasp,
+            },
+        }),
+        None => None,
+    };
     let config = source::load_config(a.config.as_deref())?;
     let scene = match &a.sim {
         Some(name) => Some(
@@ -229,7 +256,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<RunResult> {
     p.mcap = a.mcap.clone();
     let (out, sim_summary) = match (scene, src) {
         (Some(scene), _) => {
-            let r = simworld::run(&scene, p)?;
+            let r = simworld::run_with(&scene, p, fault)?;
             (r.outcome, Some(r.summary))
         }
         (None, Some(src)) => {

@@ -41,12 +41,18 @@ pub enum Inject {
     TimeBackwards,
     /// No frame handed to the core any more.
     FrameTimeout,
-    /// A force of 3 × `safety.force_limit` along z on every cycle.
+    /// A force along z added to the measured one, growing by half of
+    /// `plausibility.force_step_max` per cycle (a pull the plausibility screen accepts) up to
+    /// 3 × `safety.force_limit`.
     ForceLimit,
-    /// The camera arm's joint that the previous command drove fastest, reported at half the
-    /// joint margin inside the limit it was driven towards.
+    /// The camera arm's joint that the previous command drove fastest (joint 0 before any
+    /// command), reported at half the joint margin inside the limit it was driven towards.
+    /// The jump is rejected by the plausibility screen (a reading cannot get there in one
+    /// cycle), which latches `implausible_measurement` first; from t = 0 the joint limit is not
+    /// reached either. Not yet a fixture of the joint limit.
     JointMargin,
-    /// The camera arm's shoulder lift reported at +0.8 rad (its elbow under the table).
+    /// The camera arm's shoulder lift reported at +0.8 rad (its elbow under the table); as
+    /// `JointMargin`, from t = 0 in the golden trace.
     Clearance,
 }
 
@@ -82,6 +88,11 @@ struct Recorder<'p, P: Probe> {
     inject: Option<(Inject, f64)>,
     injected: bool,
     force_limit: f64,
+    /// The joint `JointMargin` chose at its first cycle (kept, so the reading does not jump).
+    margin_joint: Option<usize>,
+    /// `plausibility.force_step_max` [N], and the force added so far by `ForceLimit` [N].
+    force_step_max: f64,
+    force_added: f64,
     q_min: [f64; 6],
     q_max: [f64; 6],
     joint_margin: f64,
@@ -127,10 +138,16 @@ impl<P: Probe> Brain for Recorder<'_, P> {
                 match what {
                     Inject::NonFinite if once => meas.q_c[2] = f64::NAN,
                     Inject::TimeBackwards if once => t -= 0.01,
-                    Inject::ForceLimit => meas.f = [0.0, 0.0, 3.0 * self.force_limit],
+                    Inject::ForceLimit => {
+                        self.force_added = (self.force_added + 0.5 * self.force_step_max)
+                            .min(3.0 * self.force_limit);
+                        meas.f[2] += self.force_added;
+                    }
                     Inject::JointMargin => {
                         let v = self.qd_c_last;
-                        let j = (0..6).fold(0, |b, i| if v[i].abs() > v[b].abs() { i } else { b });
+                        let j = *self.margin_joint.get_or_insert_with(|| {
+                            (0..6).fold(0, |b, i| if v[i].abs() > v[b].abs() { i } else { b })
+                        });
                         meas.q_c[j] = if v[j] >= 0.0 {
                             self.q_max[j] - 0.5 * self.joint_margin
                         } else {
@@ -268,6 +285,9 @@ pub fn record<P: Probe>(
                         inject: opts.inject,
                         injected: false,
                         force_limit: cfg.safety.force_limit,
+                        force_step_max: cfg.plausibility.force_step_max,
+                        force_added: 0.0,
+                        margin_joint: None,
                         q_min: cfg.joint_space.q_min,
                         q_max: cfg.joint_space.q_max,
                         joint_margin: cfg.safety.joint_margin,

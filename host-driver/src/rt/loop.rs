@@ -56,6 +56,7 @@ use super::spsc::{self, Consumer, Producer};
 use super::stats::{LoopStats, StatsReport};
 use crate::ur::client::{Client, ClientConfig, State, UrError};
 use crate::ur::force::{ForceTare, Rotation};
+use crate::ur::plausible::PackageScreen;
 use crate::ur::script;
 
 /// Which arm.
@@ -190,6 +191,11 @@ pub enum RunFault {
         why: &'static str,
     },
     Signal(i32),
+    /// More than `stall_cycles` packages in a row broke a rule of [`crate::ur::plausible`].
+    ImplausiblePackages {
+        arm: Which,
+        detail: String,
+    },
 }
 
 impl RunFault {
@@ -207,6 +213,7 @@ impl RunFault {
             RunFault::CameraBadMessage(_) => 18,
             RunFault::RecordTruncated { .. } => 19,
             RunFault::Signal(s) => 128u8.saturating_add(*s as u8),
+            RunFault::ImplausiblePackages { .. } => 20,
         }
     }
 
@@ -232,6 +239,9 @@ impl RunFault {
             RunFault::Signal(s) if *s == libc::SIGINT => "sigint".into(),
             RunFault::Signal(s) if *s == libc::SIGTERM => "sigterm".into(),
             RunFault::Signal(s) => format!("signal_{s}"),
+            RunFault::ImplausiblePackages { arm, .. } => {
+                format!("{arm:?}_arm_implausible_packages").to_lowercase()
+            }
         }
     }
 
@@ -240,7 +250,10 @@ impl RunFault {
             RunFault::Core(f) => f.to_string(),
             RunFault::ConnectionLost { arm, detail }
             | RunFault::Stalled { arm, detail }
-            | RunFault::ArmStopped { arm, detail } => format!("{}: {detail}", arm.as_str()),
+            | RunFault::ArmStopped { arm, detail }
+            | RunFault::ImplausiblePackages { arm, detail } => {
+                format!("{}: {detail}", arm.as_str())
+            }
             RunFault::ProtectiveStop { arm } => format!("{}: protective stop", arm.as_str()),
             RunFault::DeadlineMisses { streak } => {
                 format!("{streak} consecutive control deadlines missed")
@@ -261,7 +274,8 @@ impl RunFault {
             RunFault::ConnectionLost { arm, .. }
             | RunFault::Stalled { arm, .. }
             | RunFault::ProtectiveStop { arm }
-            | RunFault::ArmStopped { arm, .. } => Some(*arm),
+            | RunFault::ArmStopped { arm, .. }
+            | RunFault::ImplausiblePackages { arm, .. } => Some(*arm),
             _ => None,
         }
     }
@@ -301,6 +315,12 @@ pub struct RunSummary {
     /// Whether speedStop was acknowledged by each arm at the end.
     pub camera_arm_stopped: bool,
     pub grasp_arm_stopped: bool,
+    /// Per arm: control cycles that found no new RTDE package (late packages), and packages
+    /// rejected as implausible by the host ([`crate::ur::plausible`]).
+    pub packages: [ArmPackages; 2],
+    /// Cycles whose reading the core rejected ([`precut_core::plausible`]), and the last reason.
+    pub rejected_readings: u32,
+    pub last_rejected_reading: Option<&'static str>,
     /// With `--record`: whether the recording ended before the run, and what it wrote
     /// (`null` without `--record`).
     pub record_truncated: bool,
@@ -315,6 +335,28 @@ pub struct RunSummary {
     /// simulator's summary).
     #[serde(flatten)]
     pub task: TaskSummary,
+}
+
+/// One arm's package counts over the loop (see [`RunSummary::packages`]).
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct ArmPackages {
+    pub arm: &'static str,
+    pub cycles_without_package: u64,
+    pub rejected_robot_mode: u64,
+    pub rejected_safety_mode: u64,
+    pub rejected_timestamp: u64,
+}
+
+impl ArmPackages {
+    fn of(which: Which, late: u64, s: &PackageScreen) -> Self {
+        ArmPackages {
+            arm: which.as_str(),
+            cycles_without_package: late,
+            rejected_robot_mode: s.rejected_robot_mode,
+            rejected_safety_mode: s.rejected_safety_mode,
+            rejected_timestamp: s.rejected_timestamp,
+        }
+    }
 }
 
 /// The task's outcome as the controller reported it, for comparison with `precut sim`.
@@ -746,6 +788,8 @@ pub fn run(p: &RunParams, source: Box<dyn FrameSource>) -> anyhow::Result<RunOut
         ..TaskSummary::default()
     };
     let mut t_first: Option<f64> = None;
+    let mut screens = [PackageScreen::default(); 2];
+    let mut late = [0u64; 2];
 
     // Tare while holding still (kicking both watchdogs).
     let setup = hold_and_sample(&mut cam, &mut grasp, p.tare_samples.max(1));
@@ -778,14 +822,28 @@ pub fn run(p: &RunParams, source: Box<dyn FrameSource>) -> anyhow::Result<RunOut
                     (Which::Camera, &mut cam, &mut st_c),
                     (Which::Grasp, &mut grasp, &mut st_g),
                 ] {
+                    let screen = &mut screens[which as usize];
                     match c.poll_latest() {
-                        Ok(Some(s)) => {
-                            if let Some(e) = s.fault() {
-                                arm_fault = Some(RunFault::from_ur(which, &e));
+                        // An implausible package counts as not received.
+                        Ok(Some(s)) => match screen.check(&s) {
+                            Ok(()) => {
+                                if let Some(e) = s.fault() {
+                                    arm_fault = Some(RunFault::from_ur(which, &e));
+                                }
+                                *st = s;
                             }
-                            *st = s;
-                        }
-                        Ok(None) => {}
+                            Err(bad) if screen.streak > p.stall_cycles => {
+                                arm_fault = Some(RunFault::ImplausiblePackages {
+                                    arm: which,
+                                    detail: format!(
+                                        "{} packages in a row implausible, the last: {bad:?}",
+                                        screen.streak
+                                    ),
+                                });
+                            }
+                            Err(_) => late[which as usize] += 1,
+                        },
+                        Ok(None) => late[which as usize] += 1,
                         Err(e) => arm_fault = Some(RunFault::from_ur(which, &e)),
                     }
                     if arm_fault.is_some() {
@@ -990,6 +1048,10 @@ pub fn run(p: &RunParams, source: Box<dyn FrameSource>) -> anyhow::Result<RunOut
         frames_adopted,
         camera_arm_stopped: stopped[Which::Camera as usize],
         grasp_arm_stopped: stopped[Which::Grasp as usize],
+        packages: [Which::Camera, Which::Grasp]
+            .map(|w| ArmPackages::of(w, late[w as usize], &screens[w as usize])),
+        rejected_readings: ctl.screen().rejected,
+        last_rejected_reading: ctl.screen().last_rejection.map(|r| r.as_str()),
         record_truncated,
         record,
         record_error: record_error.clone(),
@@ -1083,6 +1145,10 @@ mod tests {
             },
             RunFault::Signal(libc::SIGINT),
             RunFault::Signal(libc::SIGTERM),
+            RunFault::ImplausiblePackages {
+                arm,
+                detail: String::new(),
+            },
         ];
         let mut codes: Vec<u8> = all.iter().map(|f| f.exit_code()).collect();
         assert!(codes.iter().all(|c| *c != 0 && *c != 1 && *c != 2));

@@ -32,8 +32,12 @@ use precut_core::kinematics::{rpy_to_rotation, ArmKinematics};
 use precut_core::Vec3;
 use serde::Serialize;
 
-use super::r#loop::{self, ArmEndpoint, RunOutcome, RunParams, RunSummary};
+use super::r#loop::{self, ArmEndpoint, RunOutcome, RunParams, RunSummary, Which};
 use super::simsource::SimSource;
+use crate::faultnet::monitor::{self, MonitorReport};
+use crate::faultnet::proxy::{Clock, Forward, ProxyCounters};
+use crate::faultnet::rtde::{CommandLimits, CommandStats};
+use crate::faultnet::FaultPlan;
 use crate::sim::crop::{Crop, ForceSensor};
 use crate::sim::scene::Scene;
 use crate::ur::emulator::models::TcpForceModel;
@@ -239,6 +243,36 @@ pub struct SimRunSummary {
     /// The simulated world's truth at the end and the judge's verdict (issue 14).
     pub truth: crate::report::summary::Truth,
     pub success: crate::report::summary::Success,
+    /// With `--fault`: the fault, what the proxy did and what the emulators saw.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fault_injection: Option<FaultReport>,
+}
+
+/// A fault injected between the loop and one arm ([`crate::faultnet`]).
+#[derive(Clone, Copy, Debug)]
+pub struct FaultSetup {
+    pub plan: FaultPlan,
+    pub arm: Which,
+}
+
+/// What [`run_with`] reports about the fault.
+#[derive(Clone, Debug, Serialize)]
+pub struct FaultReport {
+    pub fault: String,
+    pub arm: Which,
+    pub seed: u64,
+    /// The fault's start, from the run's start [s] (its schedule counts from the loop's first
+    /// speedj).
+    pub start_s: f64,
+    /// RTDE data packages the proxy forwarded from the arm, bits flipped, connections reset.
+    pub packages: u64,
+    pub flips: u64,
+    pub resets: u64,
+    /// The loop's speedj commands to both arms as the proxies forwarded them, checked against
+    /// qd_max and qdd_max ([`crate::faultnet::rtde::CommandLimits`]).
+    pub commands: CommandStats,
+    /// The emulators' side ([`crate::faultnet::monitor`]).
+    pub monitor: MonitorReport,
 }
 
 /// The result of [`run`].
@@ -254,7 +288,18 @@ const CONTROL_STACK: usize = 32 << 20;
 /// Runs `params` (its endpoints are replaced by the emulators', its configuration's arms by
 /// the scene's; default duration: the scene's) against the scene's world, on a control thread
 /// of its own. `Err` for failures before anything could move.
-pub fn run(scene: &Scene, mut params: RunParams) -> anyhow::Result<SimRunOutcome> {
+pub fn run(scene: &Scene, params: RunParams) -> anyhow::Result<SimRunOutcome> {
+    run_with(scene, params, None)
+}
+
+/// [`run`], with `fault` injected by a proxy on loopback between the loop and that arm's
+/// emulator (its RTDE, script and dashboard ports), and the emulators watched.
+pub fn run_with(
+    scene: &Scene,
+    mut params: RunParams,
+    fault: Option<FaultSetup>,
+) -> anyhow::Result<SimRunOutcome> {
+    let clock = Clock::new();
     params.config.arms = scene.arms;
     params
         .config
@@ -266,9 +311,53 @@ pub fn run(scene: &Scene, mut params: RunParams) -> anyhow::Result<SimRunOutcome
     let world_priority = (params.rt.priority - WORLD_PRIORITY_BELOW).max(1);
     let params_f_d = params.config.grasp_arm.f_d;
     let world = SimWorld::start_with_priority(scene, max, Some(world_priority))?;
-    let (cam_ep, grasp_ep) = world.endpoints();
+    let (mut cam_ep, mut grasp_ep) = world.endpoints();
+    // With a fault: a proxy in front of both arms (the faulted arm's applies the fault, the
+    // other's only watches the commands), every port of each.
+    let counters = [
+        Arc::new(ProxyCounters::default()),
+        Arc::new(ProxyCounters::default()),
+    ];
+    let mut forwards = Vec::new();
+    if let Some(f) = fault {
+        let limits = CommandLimits {
+            qd_max: params.config.joint_space.qd_max,
+            qdd_max: params.config.joint_space.qdd_max,
+            dt: params.config.joint_space.dt,
+            stop_accel: params.stop_accel,
+        };
+        for (which, h, ep) in [
+            (Which::Camera, &world.camera, &mut cam_ep),
+            (Which::Grasp, &world.grasp, &mut grasp_ep),
+        ] {
+            let plan = (which == f.arm).then_some(f.plan);
+            let mut ports = Vec::new();
+            for (up, rtde) in [
+                (h.addrs.rtde, true),
+                (h.addrs.script, false),
+                (h.addrs.dashboard, false),
+            ] {
+                let listen = std::net::SocketAddr::new(up.ip(), 0);
+                let fw = Forward::spawn(
+                    listen,
+                    up,
+                    plan,
+                    rtde,
+                    clock,
+                    counters[which as usize].clone(),
+                    Some(world_priority),
+                    Some(limits),
+                )?;
+                ports.push(fw.listen.port());
+                forwards.push(fw);
+            }
+            ep.rtde_port = ports[0];
+            ep.script_port = ports[1];
+        }
+    }
     params.camera_arm = cam_ep;
     params.grasp_arm = grasp_ep;
+    let cfg = params.config;
     let mut source = SimSource::new(scene.clone(), &params.config);
     source.attach_crop(world.monitor.torn.clone());
     // The camera thread (ray casting, perception, the pair index: milliseconds of CPU per frame)
@@ -281,9 +370,16 @@ pub fn run(scene: &Scene, mut params: RunParams) -> anyhow::Result<SimRunOutcome
         .stack_size(CONTROL_STACK)
         .spawn(move || r#loop::run(&params, Box::new(source)))
         .context("starting the control thread")?;
-    let outcome = handle
-        .join()
-        .map_err(|_| anyhow::anyhow!("the control thread panicked"))??;
+    let done = AtomicBool::new(false);
+    let (outcome, seen) = std::thread::scope(|sc| {
+        let w = fault
+            .map(|_| sc.spawn(|| monitor::watch(&world.camera, &world.grasp, &cfg, clock, &done)));
+        let out = handle.join();
+        done.store(true, Ordering::Relaxed);
+        (out, w.and_then(|w| w.join().ok()))
+    });
+    let outcome = outcome.map_err(|_| anyhow::anyhow!("the control thread panicked"))??;
+    drop(forwards);
     let (q_c1, qd_c1, q_g1, qd_g1) = world.joints();
     let late =
         world.camera.with(|e| e.late_ticks_skipped) + world.grasp.with(|e| e.late_ticks_skipped);
@@ -335,6 +431,25 @@ pub fn run(scene: &Scene, mut params: RunParams) -> anyhow::Result<SimRunOutcome
         camera_arm_qd_end: qd_c1,
         grasp_arm_qd_end: qd_g1,
         emulator_late_ticks: late,
+        fault_injection: fault.map(|f| FaultReport {
+            fault: f.plan.to_string(),
+            arm: f.arm,
+            seed: f.plan.seed,
+            start_s: clock.motion_start().unwrap_or(f64::NAN) + f.plan.start_s,
+            packages: counters[f.arm as usize].packages.load(Ordering::Relaxed),
+            flips: counters[f.arm as usize].flips.load(Ordering::Relaxed),
+            resets: counters[f.arm as usize].resets.load(Ordering::Relaxed),
+            commands: {
+                let mut c = CommandStats::default();
+                for k in &counters {
+                    if let Ok(s) = k.commands.lock() {
+                        c.merge(&s);
+                    }
+                }
+                c
+            },
+            monitor: seen.unwrap_or_default(),
+        }),
     };
     world.camera.shutdown();
     world.grasp.shutdown();

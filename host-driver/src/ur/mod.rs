@@ -19,6 +19,7 @@ pub mod codec;
 pub mod dashboard;
 pub mod emulator;
 pub mod force;
+pub mod plausible;
 pub mod script;
 pub mod vars;
 

@@ -1,0 +1,66 @@
+#!/usr/bin/env bash
+# The control loop under load: `precut run --sim SCENE` for 60 s while stress-ng loads both
+# cores, once with SCHED_FIFO for the control thread (and the emulators just below it) and once
+# without (SCHED_OTHER: the run is started without CAP_SYS_NICE and with an RT limit of 0, so
+# its sched_setscheduler fails and it warns and continues).
+# Writes docs/load.json: missed deadlines and the wake-up latency percentiles of each run.
+#
+# usage: [RUN_ARGS="--max-missed-streak 1000000 ..."] tests/interop/load_stress.sh PRECUT_BINARY [OUT_JSON] [SCENE] [SECONDS]
+set -euo pipefail
+bin=${1:?usage: load_stress.sh PRECUT_BINARY [OUT_JSON] [SCENE] [SECONDS]}
+out=${2:-docs/load.json}
+scene=${3:-dense-canopy}
+secs=${4:-60}
+if ! command -v stress-ng >/dev/null; then
+  apt-get update -qq && apt-get install -y -qq stress-ng >/dev/null
+fi
+tmp=$(mktemp -d /tmp/precut-load.XXXXXX)
+trap 'rm -rf "$tmp"' EXIT
+run_one() { # name, then the command prefix
+  local name=$1; shift
+  stress-ng --cpu 2 --cpu-load 100 --timeout $((secs + 20))s --quiet &
+  local sp=$!
+  sleep 1
+  set +e
+  # shellcheck disable=SC2086
+  "$@" "$bin" run --sim "$scene" --duration "$secs" --stats "$tmp/$name.stats.json" ${RUN_ARGS:-} \
+    >"$tmp/$name.summary.json" 2>"$tmp/$name.stderr"
+  echo $? >"$tmp/$name.rc"
+  set -e
+  kill "$sp" 2>/dev/null || true
+  wait "$sp" 2>/dev/null || true
+}
+run_one fifo env
+# Without SCHED_FIFO, for the control thread and the emulators alike.
+run_one other prlimit --rtprio=0 -- setpriv --bounding-set=-sys_nice --inh-caps=-sys_nice --
+python3 - "$tmp" "$out" "$scene" "$secs" "$(nproc)" <<'PY'
+import json, os, sys, pathlib
+tmp, out, scene, secs, ncpu = sys.argv[1], sys.argv[2], sys.argv[3], float(sys.argv[4]), int(sys.argv[5])
+rows = {}
+for name in ("fifo", "other"):
+    d = pathlib.Path(tmp)
+    st = json.loads((d / f"{name}.stats.json").read_text())
+    sm = json.loads((d / f"{name}.summary.json").read_text() or "{}")
+    rows[name] = {
+        "exit_code": int((d / f"{name}.rc").read_text()),
+        "fault": sm.get("fault"),
+        "realtime": st["realtime"],
+        "cycles": st["cycles"],
+        "loop_seconds": st["cycles"] * st["period_us"] * 1e-6,
+        "missed_deadlines": st["missed_deadlines"],
+        "longest_miss_streak": st["longest_miss_streak"],
+        "wakeup_latency_us": st["wakeup_latency_us"],
+        "compute_us": st["compute_us"],
+        "emulator_late_ticks": sm.get("emulator_late_ticks"),
+    }
+doc = {
+    "command": f"RUN_ARGS={os.environ.get('RUN_ARGS', '')!r} tests/interop/load_stress.sh PRECUT {out} {scene} {int(secs)}",
+    "load": "stress-ng --cpu 2 --cpu-load 100 (both cores), plus whatever else the machine ran",
+    "cpus": ncpu,
+    "scene": scene,
+    "requested_seconds": secs,
+    "runs": rows,
+}
+pathlib.Path(out).write_text(json.dumps(doc, indent=2) + "\n")
+print(json.dumps(doc, indent=2))
+PY
