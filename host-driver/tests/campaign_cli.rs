@@ -129,7 +129,7 @@ fn interrupt_after(child: Child, dir: &Path, k: usize) -> Output {
 fn real_simulator_results_are_identical_with_jobs_1_jobs_2_interrupted_and_two_shards() {
     let d = tmp("real");
     let (plan, n) = make_plan_of(&d, PERTURB_REAL);
-    assert_eq!(n, 24);
+    assert_eq!(n, 26);
     let plan_s = plan.to_str().unwrap();
     let dirs: Vec<PathBuf> = ["j1", "j2", "sh"].iter().map(|x| d.join(x)).collect();
     let ds: Vec<&str> = dirs.iter().map(|x| x.to_str().unwrap()).collect();

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Executor equivalence on the real simulator: one small campaign plan (24 tasks of 2 s of
+# Executor equivalence on the real simulator: one small campaign plan (26 tasks of 2 s of
 # simulated time, every perturbation factor, plus one task whose scene does not exist and which
 # therefore crashes) run with `precut campaign run --jobs 1`, `--jobs 2`, as two shards, and
 # with tools/campaign_ray.py on a local 2-CPU Ray cluster (no dashboard, loopback); asserts that

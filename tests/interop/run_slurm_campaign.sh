@@ -3,7 +3,7 @@
 # slurm-wlm and munge) in a temporary folder, run as root in a private network namespace whose
 # only interface is loopback, and a private PID namespace (whatever is left when the script ends
 # goes with it). It
-#   1. runs a small plan (fixtures/campaign/every-factor-2s.json: 24 tasks of 2 s of simulated
+#   1. runs a small plan (fixtures/campaign/every-factor-2s.json: 26 tasks of 2 s of simulated
 #      time) with `precut campaign run --jobs 2`: the reference;
 #   2. submits tools/campaign.sbatch for the same plan as a 2-shard array into a shared output
 #      folder and checks the results against the reference, byte for byte;
