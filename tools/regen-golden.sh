@@ -9,10 +9,10 @@
 #   the reach/unveil phase with the stem visible in most frames.
 # - fault-<name>.trace: the mock-up with one core fault provoked from t = 0.1 s by changing
 #   what the core is handed (`precut record --inject`, sizes from the configuration), until
-#   0.4 s: one trace per fault the core latches. The clearance is provoked from t = 0 (the arm
-#   starts in the faulty pose): a reading that jumps there mid-run is an implausible
-#   measurement, and the trace would latch that fault instead. The force limit is reached by a
-#   ramp the plausibility screen accepts.
+#   0.4 s: one trace per fault the core latches. The clearance and the joint margin are
+#   provoked from t = 0 (the arm starts in the faulty pose): a reading that jumps there mid-run
+#   is an implausible measurement, and the trace would latch that fault instead. The force
+#   limit is reached by a ramp the plausibility screen accepts.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build -q -p precut-host --bin precut
@@ -25,7 +25,7 @@ done
 for fault in non-finite time-backwards frame-timeout force-limit joint-margin clearance; do
     duration=0.4
     at=0.1
-    if [ "$fault" = clearance ]; then
+    if [ "$fault" = clearance ] || [ "$fault" = joint-margin ]; then
         at=0
     fi
     # The frame timeout needs safety.frame_timeout without frames, read from the configuration.

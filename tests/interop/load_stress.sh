@@ -18,6 +18,8 @@ tmp=$(mktemp -d /tmp/precut-load.XXXXXX)
 trap 'rm -rf "$tmp"' EXIT
 run_one() { # name, then the command prefix
   local name=$1; shift
+  # What else the (shared) machine ran: its 1-minute load average before stress-ng starts.
+  cut -d' ' -f1 /proc/loadavg >"$tmp/$name.loadavg"
   stress-ng --cpu 2 --cpu-load 100 --timeout $((secs + 20))s --quiet &
   local sp=$!
   sleep 1
@@ -43,6 +45,7 @@ for name in ("fifo", "other"):
     sm = json.loads((d / f"{name}.summary.json").read_text() or "{}")
     rows[name] = {
         "exit_code": int((d / f"{name}.rc").read_text()),
+        "loadavg_1min_before": float((d / f"{name}.loadavg").read_text()),
         "fault": sm.get("fault"),
         "realtime": st["realtime"],
         "cycles": st["cycles"],
@@ -55,7 +58,7 @@ for name in ("fifo", "other"):
     }
 doc = {
     "command": f"RUN_ARGS={os.environ.get('RUN_ARGS', '')!r} tests/interop/load_stress.sh PRECUT {out} {scene} {int(secs)}",
-    "load": "stress-ng --cpu 2 --cpu-load 100 (both cores), plus whatever else the machine ran",
+    "load": "stress-ng --cpu 2 --cpu-load 100 (both cores), plus whatever else the machine ran (loadavg_1min_before)",
     "cpus": ncpu,
     "scene": scene,
     "requested_seconds": secs,

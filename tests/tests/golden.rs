@@ -57,7 +57,12 @@ fn every_golden_trace_verifies() {
         assert_eq!(v.truncated, None, "{}", f.display());
         match FAULTS.iter().find(|(stem, _)| stem == name) {
             Some((_, fault)) => {
-                assert!(v.faults_seen.contains(fault), "{name}: {v:?}");
+                // Its own fault, latched first (the core keeps the first fault it latches).
+                assert_eq!(
+                    v.faults_seen,
+                    [*fault],
+                    "{name} latches another fault: {v:?}"
+                );
                 assert!(v.phases_seen.contains(&"fault"), "{name}: {v:?}");
             }
             None => assert!(v.frames >= 20 && v.cycles >= 500, "{v:?}"),

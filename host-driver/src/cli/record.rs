@@ -84,6 +84,12 @@ pub fn run(args: &Args) -> Result<Value> {
                 if !(args.inject_at.is_finite() && args.inject_at >= 0.0) {
                     bail!("--inject-at must be a time >= 0 s, got {}", args.inject_at);
                 }
+                if i == golden::Inject::JointMargin && args.inject_at != 0.0 {
+                    bail!(
+                        "--inject joint-margin acts from the first cycle (--inject-at 0), got --inject-at {}: a reading that jumps to the limit mid-run is an implausible measurement, not a joint limit",
+                        args.inject_at
+                    );
+                }
                 Some((i, args.inject_at))
             }
         },

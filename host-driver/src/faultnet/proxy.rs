@@ -75,6 +75,10 @@ pub struct ProxyCounters {
     /// Connections reset.
     pub resets: AtomicU64,
     pub connections: AtomicU64,
+    /// Chunks read and not yet written, over all connections (a fault that holds packages:
+    /// delay, stall). After the loop's stop the monitor waits until this is 0: what the link
+    /// still holds reaches the arm after the loop has ended.
+    pub pending: AtomicU64,
     /// The loop's speedj commands through this proxy, checked (see [`CommandLimits`]).
     pub commands: std::sync::Mutex<CommandStats>,
 }
@@ -212,6 +216,30 @@ impl Queue {
     }
 }
 
+/// This connection's share of [`ProxyCounters::pending`] (given back when it ends).
+struct Held<'a> {
+    counter: &'a AtomicU64,
+    n: u64,
+}
+
+impl Held<'_> {
+    fn set(&mut self, n: usize) {
+        let n = n as u64;
+        if n > self.n {
+            self.counter.fetch_add(n - self.n, Ordering::Relaxed);
+        } else {
+            self.counter.fetch_sub(self.n - n, Ordering::Relaxed);
+        }
+        self.n = n;
+    }
+}
+
+impl Drop for Held<'_> {
+    fn drop(&mut self) {
+        self.set(0);
+    }
+}
+
 /// SO_LINGER 0: the close that follows sends an RST instead of a FIN.
 fn set_linger_zero(s: &TcpStream) {
     let l = libc::linger {
@@ -279,6 +307,10 @@ fn pump(
     let mut buf = vec![0u8; 64 * 1024];
     let mut flipped = Vec::with_capacity(64 * 1024);
     let (mut seen_packages, mut seen_flips) = (0u64, 0u64);
+    let mut held = Held {
+        counter: &counters.pending,
+        n: 0,
+    };
     while !stop.load(Ordering::Relaxed) {
         let now = clock.secs();
         let sched = clock.schedule_secs();
@@ -368,6 +400,7 @@ fn pump(
         if up.flush(server, now, segment).is_err() || down.flush(client, now, segment).is_err() {
             return Ok(());
         }
+        held.set(up.items.len() + down.items.len());
         if let Some(from_client) = eof {
             // One side closed: deliver what is queued towards the other (on schedule, bounded
             // by 5 s), then close it too.
@@ -381,6 +414,7 @@ fn pump(
                 if q.flush(to, clock.secs(), false).is_err() {
                     break;
                 }
+                held.set(q.items.len());
                 std::thread::sleep(Duration::from_micros(500));
             }
             let _ = to.shutdown(std::net::Shutdown::Write);

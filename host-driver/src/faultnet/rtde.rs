@@ -26,6 +26,9 @@ pub struct CommandLimits {
     pub stop_accel: f64,
 }
 
+/// Violations whose time [`CommandStats`] keeps.
+pub const VIOLATION_TIMES: usize = 16;
+
 /// The loop's speedj commands on one connection, as they went to the arm.
 #[derive(Clone, Copy, Debug, Default, serde::Serialize)]
 pub struct CommandStats {
@@ -33,9 +36,14 @@ pub struct CommandStats {
     /// Commands with some |qd_i| > qd_max_i, or |qd_i − previous qd_i| > qdd_max_i · dt.
     pub speed_violations: u64,
     pub accel_violations: u64,
+    /// When the first [`VIOLATION_TIMES`] violations passed [s from the run's start] (0: none),
+    /// to relate them to what the arms did then (the monitor's clearance).
+    pub violation_t: [f64; VIOLATION_TIMES],
     /// The largest |qd_i| / qd_max_i and |Δqd_i| / (qdd_max_i · dt).
     pub max_speed_ratio: f64,
     pub max_accel_ratio: f64,
+    /// The first violation: when [s from the run's start], the command and the one before it.
+    pub first_violation: Option<(f64, [f64; 6], [f64; 6])>,
 }
 
 impl CommandStats {
@@ -43,8 +51,18 @@ impl CommandStats {
         self.speedj += o.speedj;
         self.speed_violations += o.speed_violations;
         self.accel_violations += o.accel_violations;
+        for t in o.violation_t.iter().filter(|t| **t > 0.0) {
+            if let Some(slot) = self.violation_t.iter_mut().find(|s| **s == 0.0) {
+                *slot = *t;
+            }
+        }
         self.max_speed_ratio = self.max_speed_ratio.max(o.max_speed_ratio);
         self.max_accel_ratio = self.max_accel_ratio.max(o.max_accel_ratio);
+        if let Some(v) = o.first_violation {
+            if self.first_violation.is_none_or(|w| v.0 < w.0) {
+                self.first_violation = Some(v);
+            }
+        }
     }
 }
 
@@ -118,6 +136,7 @@ impl Tap {
         c.speedj += 1;
         let mut over_v = false;
         let mut over_a = false;
+
         for i in 0..6 {
             let r = qd[i].abs() / lim.qd_max[i];
             c.max_speed_ratio = c.max_speed_ratio.max(r);
@@ -130,6 +149,16 @@ impl Tap {
         }
         c.speed_violations += u64::from(over_v);
         c.accel_violations += u64::from(over_a);
+
+        if over_v || over_a {
+            let t = self.clock.map_or(f64::NAN, |k| k.secs());
+            if c.first_violation.is_none() {
+                c.first_violation = Some((t, qd, self.last_qd.unwrap_or_default()));
+            }
+            if let Some(slot) = c.violation_t.iter_mut().find(|s| **s == 0.0) {
+                *slot = t;
+            }
+        }
         self.last_qd = Some(qd);
     }
 

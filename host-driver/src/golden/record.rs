@@ -45,11 +45,14 @@ pub enum Inject {
     /// `plausibility.force_step_max` per cycle (a pull the plausibility screen accepts) up to
     /// 3 × `safety.force_limit`.
     ForceLimit,
-    /// The camera arm's joint that the previous command drove fastest (joint 0 before any
-    /// command), reported at half the joint margin inside the limit it was driven towards.
-    /// The jump is rejected by the plausibility screen (a reading cannot get there in one
-    /// cycle), which latches `implausible_measurement` first; from t = 0 the joint limit is not
-    /// reached either. Not yet a fixture of the joint limit.
+    /// From the first cycle on (`--inject-at 0` only), one camera-arm joint reported half the
+    /// joint margin inside one of its limits, following the arm's true motion from there (a
+    /// constant offset: every step of the reading is one the arm made, so the plausibility
+    /// screen accepts it; a reading that jumped there mid-run would be an implausible
+    /// measurement). The joint and limit are the first (joint 0 up, upper limit before lower)
+    /// towards which the controller, handed that reading at the first cycle, drives the joint:
+    /// a fresh controller is asked once per candidate, so the trace latches `joint_limit_camera`
+    /// at its first cycle.
     JointMargin,
     /// The camera arm's shoulder lift reported at +0.8 rad (its elbow under the table); as
     /// `JointMargin`, from t = 0 in the golden trace.
@@ -88,16 +91,18 @@ struct Recorder<'p, P: Probe> {
     inject: Option<(Inject, f64)>,
     injected: bool,
     force_limit: f64,
-    /// The joint `JointMargin` chose at its first cycle (kept, so the reading does not jump).
-    margin_joint: Option<usize>,
+    /// `JointMargin`: the joint and the offset added to its true reading, chosen at the first
+    /// cycle (kept, so the reading does not jump).
+    margin_pin: Option<(usize, f64)>,
+    /// The configuration and initial ROI centre (for `JointMargin`'s choice).
+    cfg: Config,
+    p_r0: [f64; 3],
     /// `plausibility.force_step_max` [N], and the force added so far by `ForceLimit` [N].
     force_step_max: f64,
     force_added: f64,
     q_min: [f64; 6],
     q_max: [f64; 6],
     joint_margin: f64,
-    /// The previous command's camera-arm joint speeds [rad/s].
-    qd_c_last: [f64; 6],
     core: CoreBrain,
     w: TraceWriter<File>,
     probe: &'p mut P,
@@ -106,6 +111,40 @@ struct Recorder<'p, P: Probe> {
     err: Option<std::io::Error>,
     /// Frames from which the core estimated a stem model.
     stem_frames: u64,
+}
+
+impl<P: Probe> Recorder<'_, P> {
+    /// `JointMargin`'s joint and offset (see [`Inject::JointMargin`]): for joint 0..5, the
+    /// upper limit then the lower, the reading `limit ∓ joint_margin/2` handed to a fresh
+    /// controller at `t`; the first that latches the camera arm's joint limit at that joint.
+    /// None drives a joint towards its limit: joint 0 at its upper limit (the trace then shows
+    /// no fault, and the golden test says so). At most 12 controller builds and steps, once.
+    fn choose_margin_pin(
+        &self,
+        meas: &precut_core::controller::Measurements,
+        t: f64,
+    ) -> (usize, f64) {
+        use precut_core::safety::{Arm, Fault};
+        let m = self.joint_margin;
+        for j in 0..6 {
+            for at in [self.q_max[j] - 0.5 * m, self.q_min[j] + 0.5 * m] {
+                let mut probe = *meas;
+                probe.q_c[j] = at;
+                let Ok(mut fresh) = CoreBrain::new(&self.cfg, &self.p_r0) else {
+                    continue;
+                };
+                let cmd = fresh.controller_mut().step(&probe, t);
+                let want = Fault::JointLimit {
+                    arm: Arm::Camera,
+                    joint: j as u8,
+                };
+                if cmd.telemetry.fault == Some(want) {
+                    return (j, at - meas.q_c[j]);
+                }
+            }
+        }
+        (0, self.q_max[0] - 0.5 * m - meas.q_c[0])
+    }
 }
 
 impl<P: Probe> Brain for Recorder<'_, P> {
@@ -144,15 +183,12 @@ impl<P: Probe> Brain for Recorder<'_, P> {
                         meas.f[2] += self.force_added;
                     }
                     Inject::JointMargin => {
-                        let v = self.qd_c_last;
-                        let j = *self.margin_joint.get_or_insert_with(|| {
-                            (0..6).fold(0, |b, i| if v[i].abs() > v[b].abs() { i } else { b })
-                        });
-                        meas.q_c[j] = if v[j] >= 0.0 {
-                            self.q_max[j] - 0.5 * self.joint_margin
-                        } else {
-                            self.q_min[j] + 0.5 * self.joint_margin
-                        };
+                        if self.margin_pin.is_none() {
+                            self.margin_pin = Some(self.choose_margin_pin(&meas, t));
+                        }
+                        if let Some((j, offset)) = self.margin_pin {
+                            meas.q_c[j] += offset;
+                        }
                     }
                     Inject::Clearance => meas.q_c[1] = 0.8,
                     _ => {}
@@ -166,7 +202,6 @@ impl<P: Probe> Brain for Recorder<'_, P> {
         self.probe.exit();
         self.flat.clear();
         fields::command(&mut self.flat, &cmd);
-        self.qd_c_last = cmd.qd_c;
         if self.err.is_none() {
             if let Err(e) = self.w.step(t, &meas, &self.flat.values) {
                 self.err = Some(e);
@@ -287,11 +322,12 @@ pub fn record<P: Probe>(
                         force_limit: cfg.safety.force_limit,
                         force_step_max: cfg.plausibility.force_step_max,
                         force_added: 0.0,
-                        margin_joint: None,
+                        margin_pin: None,
+                        cfg: *cfg,
+                        p_r0: scene.p_r0,
                         q_min: cfg.joint_space.q_min,
                         q_max: cfg.joint_space.q_max,
                         joint_margin: cfg.safety.joint_margin,
-                        qd_c_last: [0.0; 6],
                         core: CoreBrain::new(cfg, &scene.p_r0)?,
                         w,
                         probe,

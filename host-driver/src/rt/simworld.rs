@@ -371,9 +371,11 @@ pub fn run_with(
         .spawn(move || r#loop::run(&params, Box::new(source)))
         .context("starting the control thread")?;
     let done = AtomicBool::new(false);
+    let pending = [&counters[0].pending, &counters[1].pending];
     let (outcome, seen) = std::thread::scope(|sc| {
-        let w = fault
-            .map(|_| sc.spawn(|| monitor::watch(&world.camera, &world.grasp, &cfg, clock, &done)));
+        let w = fault.map(|_| {
+            sc.spawn(|| monitor::watch(&world.camera, &world.grasp, &cfg, clock, &done, &pending))
+        });
         let out = handle.join();
         done.store(true, Ordering::Relaxed);
         (out, w.and_then(|w| w.join().ok()))
