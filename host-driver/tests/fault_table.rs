@@ -42,8 +42,9 @@ const MISS_STREAK: u32 = 1_000_000;
 /// deceleration that their speed needs (see docs/reliability.md: from full speed that alone is
 /// more than 100 ms).
 const STOP_BOUND_S: f64 = 0.100;
-/// Between the stop reaching the arms and rest, beyond the deceleration itself [ms]: the
-/// monitor's sampling (one emulator cycle each) and the cycle in which the stop arrives.
+/// Between the stop reaching the arms and rest, beyond the deceleration itself, in the
+/// emulators' time [ms]: the monitor's sampling (one emulator cycle each) and the cycle in
+/// which the stop arrives.
 const STOP_SLACK_MS: f64 = 10.0;
 
 /// What a row must do.
@@ -130,31 +131,18 @@ fn run(spec: &str, seed: u64, loop_s: f64) -> SimRunSummary {
     .summary
 }
 
-/// A command beyond qd_max or qdd_max · dt within this of an interval in which the arms' true
-/// clearance was inside `clearance_influence` [s] (the loop's reading lags the truth by a few
-/// cycles).
-const DAMPED_WINDOW_S: f64 = 0.02;
-
-/// The run's command and clearance violations, and how many of the command violations passed
-/// while the core's clearance damper acted (the arms inside `clearance_influence`): the core
-/// shapes the command for the clearance after its acceleration limit, on purpose, so that the
-/// clearance wins. Those are shown, and not counted against the fault (they are the core's,
-/// with or without a fault); all others are. A violation whose time was not kept counts.
+/// The run's command and clearance violations, and the commands beyond a limit while the
+/// core's clearance damper acted (the arms inside `clearance_influence`): the core shapes the
+/// command for the clearance after its acceleration limit, on purpose, so that the clearance
+/// wins. Those are shown, and not counted against the fault (they are the core's, with or
+/// without a fault).
 fn split_violations(s: &SimRunSummary) -> (u64, u64) {
     let f = s.fault_injection.as_ref().unwrap();
     let (c, m) = (&f.commands, &f.monitor);
-    let n = c.speed_violations + c.accel_violations;
-    let damped = c
-        .violation_t
-        .iter()
-        .filter(|t| **t > 0.0)
-        .filter(|t| {
-            m.damped
-                .iter()
-                .any(|(a, b)| **t >= a - DAMPED_WINDOW_S && **t <= b + DAMPED_WINDOW_S)
-        })
-        .count() as u64;
-    (n - damped.min(n) + m.clearance_violations, damped.min(n))
+    (
+        c.speed_violations + c.accel_violations + m.clearance_violations,
+        c.damped,
+    )
 }
 
 /// A row's verdict.
@@ -193,13 +181,16 @@ fn judge(row: &Row, s: &SimRunSummary, attempt: &str) -> Judged {
     let stop_ms = m.last_driven_s.map(|t| ((t - f.start_s) * 1e3).max(0.0));
     // What the stop itself needs once it has reached the arms: the largest joint speed at
     // the arm's deceleration then (the loop's speedStop, or the program stop of the watchdog).
-    // An emulator that woke late skipped its cycles (its arm stood still meanwhile): that
-    // time is the machine's, added.
+    // What the stop needs once it has reached the arms: the largest joint speed at the arm's
+    // deceleration then (the loop's speedStop, or the program stop of the watchdog).
     let decel_ms = if m.stop_decel.is_finite() && m.stop_decel > 0.0 {
         m.stop_qd_max / m.stop_decel * 1e3
     } else {
         0.0
-    } + m.stop_paused_ticks as f64 * 2.0;
+    };
+    // The stop's duration in the emulators' own time (a paused machine adds wall time, not
+    // arm time).
+    let stop_to_rest_ms = m.stop_to_rest_emulator_s * 1e3;
     // The summary names the end (a fault, the duration, the pre-cut state) and the statistics
     // counted the cycles.
     let complete = s.run.cycles > 0
@@ -268,9 +259,9 @@ fn judge(row: &Row, s: &SimRunSummary, attempt: &str) -> Judged {
                         ),
                         retry: false,
                     },
-                    _ if rest > stop + decel_ms + STOP_SLACK_MS => Verdict::Fail {
+                    _ if stop_to_rest_ms > decel_ms + STOP_SLACK_MS => Verdict::Fail {
                         why: format!(
-                            "at rest {rest:.0} ms after the start: more than the stop at {stop:.0} ms plus its {decel_ms:.0} ms of deceleration"
+                            "from the stop to rest {stop_to_rest_ms:.0} ms of the arms' time, more than the {decel_ms:.0} ms of deceleration (at rest {rest:.0} ms after the start)"
                         ),
                         retry: false,
                     },
@@ -299,7 +290,7 @@ fn judge(row: &Row, s: &SimRunSummary, attempt: &str) -> Judged {
         s.run.missed_deadlines,
         match (&s.run.fault, stop_ms, rest_ms) {
             (Some(_), Some(st), Some(r)) => format!(
-                "{st:.0} ms / {r:.0} ms ({:.2} rad/s at {:.0} rad/s²)",
+                "{st:.0} ms / {r:.0} ms ({:.2} rad/s at {:.0} rad/s²: {stop_to_rest_ms:.0} ms of arm time)",
                 m.stop_qd_max, m.stop_decel
             ),
             (Some(_), _, _) => "at rest already".into(),
@@ -322,7 +313,7 @@ fn judge(row: &Row, s: &SimRunSummary, attempt: &str) -> Judged {
     Judged { line, verdict }
 }
 
-const HEAD: &str = "| fault (camera arm's link) | expected | outcome | fault start → stop at both arms / both at rest (emulators; speed and deceleration when the stop arrived) | detectable after | bound | verdict | violations / speedj checked / max qd/qd_max / max Δqd/(qdd_max·dt) / of them with the clearance damper acting / min clearance | stats and summary complete |\n|---|---|---|---|---|---|---|---|---|\n";
+const HEAD: &str = "| fault (camera arm's link) | expected | outcome | fault start → stop at both arms / both at rest (emulators; speed and deceleration when the stop arrived) | detectable after | bound | verdict | violations / speedj checked / max qd/qd_max / max Δqd/(qdd_max·dt) / beyond a limit with the clearance damper acting (not counted) / min clearance | stats and summary complete |\n|---|---|---|---|---|---|---|---|---|\n";
 
 fn write_doc(section: &str) {
     let Ok(path) = std::env::var("PRECUT_RELIABILITY_DOC") else {

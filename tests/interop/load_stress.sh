@@ -4,8 +4,13 @@
 # without (SCHED_OTHER: the run is started without CAP_SYS_NICE and with an RT limit of 0, so
 # its sched_setscheduler fails and it warns and continues).
 # Writes docs/load.json: missed deadlines and the wake-up latency percentiles of each run.
+# With RELAX=1 the run uses fixtures/config/paper.json with the rules that would end it before
+# SECONDS relaxed, so that the loop is measured for the whole time: the pre-cut state needs 60 s
+# of held tolerances (coordination.precut_hold, force_channel.window: their largest), and a
+# frame may be 60 s late (safety.frame_timeout: the camera thread runs at normal priority and
+# starves under the load). Pass the stop rules of the host in RUN_ARGS.
 #
-# usage: [RUN_ARGS="--max-missed-streak 1000000 ..."] tests/interop/load_stress.sh PRECUT_BINARY [OUT_JSON] [SCENE] [SECONDS]
+# usage: [RELAX=1] [RUN_ARGS="--max-missed-streak 1000000 ..."] tests/interop/load_stress.sh PRECUT_BINARY [OUT_JSON] [SCENE] [SECONDS]
 set -euo pipefail
 bin=${1:?usage: load_stress.sh PRECUT_BINARY [OUT_JSON] [SCENE] [SECONDS]}
 out=${2:-docs/load.json}
@@ -16,6 +21,18 @@ if ! command -v stress-ng >/dev/null; then
 fi
 tmp=$(mktemp -d /tmp/precut-load.XXXXXX)
 trap 'rm -rf "$tmp"' EXIT
+relax_args=""
+if [[ "${RELAX:-0}" == 1 ]]; then
+  python3 - "$(dirname "$0")/../../fixtures/config/paper.json" "$tmp/relaxed.json" <<'PY'
+import json, sys
+c = json.load(open(sys.argv[1]))
+c["coordination"]["precut_hold"] = 60.0
+c["force_channel"]["window"] = 60.0
+c["safety"]["frame_timeout"] = 60.0
+json.dump(c, open(sys.argv[2], "w"), indent=2)
+PY
+  relax_args="--config $tmp/relaxed.json"
+fi
 run_one() { # name, then the command prefix
   local name=$1; shift
   # What else the (shared) machine ran: its 1-minute load average before stress-ng starts.
@@ -25,7 +42,7 @@ run_one() { # name, then the command prefix
   sleep 1
   set +e
   # shellcheck disable=SC2086
-  "$@" "$bin" run --sim "$scene" --duration "$secs" --stats "$tmp/$name.stats.json" ${RUN_ARGS:-} \
+  "$@" "$bin" run --sim "$scene" --duration "$secs" --stats "$tmp/$name.stats.json" ${RUN_ARGS:-} $relax_args \
     >"$tmp/$name.summary.json" 2>"$tmp/$name.stderr"
   echo $? >"$tmp/$name.rc"
   set -e
@@ -57,7 +74,7 @@ for name in ("fifo", "other"):
         "emulator_late_ticks": sm.get("emulator_late_ticks"),
     }
 doc = {
-    "command": f"RUN_ARGS={os.environ.get('RUN_ARGS', '')!r} tests/interop/load_stress.sh PRECUT {out} {scene} {int(secs)}",
+    "command": f"RELAX={os.environ.get('RELAX', '0')} RUN_ARGS={os.environ.get('RUN_ARGS', '')!r} tests/interop/load_stress.sh PRECUT {out} {scene} {int(secs)}",
     "load": "stress-ng --cpu 2 --cpu-load 100 (both cores), plus whatever else the machine ran (loadavg_1min_before)",
     "cpus": ncpu,
     "scene": scene,

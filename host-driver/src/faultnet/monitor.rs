@@ -36,8 +36,8 @@ struct Sample {
     /// The deceleration of the arm's current motion towards rest [rad/s²], None while it is
     /// driven (a speedj with a target speed not zero).
     stopping: Option<f64>,
-    /// The emulator's cycles skipped because it woke late (its time stood still meanwhile).
-    late: u64,
+    /// The emulator's own controller time [s] (it stands still while the emulator is paused).
+    emu_t: f64,
 }
 
 fn sample(h: &EmulatorHandle, clock: Clock) -> Sample {
@@ -51,7 +51,7 @@ fn sample(h: &EmulatorHandle, clock: Clock) -> Sample {
             Motion::Speed { qd, a } if qd.iter().all(|v| *v == 0.0) => Some(a),
             Motion::Speed { .. } => None,
         },
-        late: e.late_ticks_skipped,
+        emu_t: e.robot.time(),
     })
 }
 
@@ -63,8 +63,10 @@ pub const SETTLE_S: f64 = 0.1;
 /// (0.25 s), with room for a loaded machine.
 pub const DRAIN_TIMEOUT_S: f64 = 3.0;
 
-/// Intervals of [`MonitorReport::damped`] kept.
-pub const DAMPED_INTERVALS: usize = 256;
+/// After the true clearance was last inside `clearance_influence`, commands are judged as
+/// shaped by the core's clearance damper for this long [s]: the loop acts on readings a few
+/// cycles old.
+pub const DAMPER_MARGIN_S: f64 = 0.02;
 
 /// What the monitor saw.
 #[derive(Clone, Debug, Default, Serialize)]
@@ -80,17 +82,13 @@ pub struct MonitorReport {
     /// is about their ratio).
     pub stop_qd_max: f64,
     pub stop_decel: f64,
-    /// Emulator cycles skipped (a late wake-up of an emulator: its arm stood still for the
-    /// time) between the first sample after `last_driven_s` and `last_motion_s`, the larger
-    /// of the two arms'.
-    pub stop_paused_ticks: u64,
+    /// From the first sample after `last_driven_s` to `last_motion_s` in the emulators' own
+    /// controller time [s] (the larger of the two arms'): the stop's duration for the arm,
+    /// without the time a paused machine added.
+    pub stop_to_rest_emulator_s: f64,
     /// Smallest clearance of the true joints [m], and samples below clearance_stop.
     pub min_clearance_m: f64,
     pub clearance_violations: u64,
-    /// The intervals [s from the run's start] in which the true clearance was below
-    /// `clearance.clearance_influence` (the core's damper shapes the commands there), the first
-    /// [`DAMPED_INTERVALS`].
-    pub damped: Vec<(f64, f64)>,
     /// When the loop ended [s from the run's start], and whether afterwards the links drained
     /// and both arms came to rest (for [`SETTLE_S`]) within [`DRAIN_TIMEOUT_S`].
     pub loop_end_s: Option<f64>,
@@ -124,8 +122,7 @@ pub fn watch(
     let mut rest_since: Option<f64> = None;
     // Whether the stop's first sample (after the last driven one) is in `r`.
     let mut stop_seen = false;
-    let mut in_zone = false;
-    let (mut late_at_stop, mut late_at_rest) = ([0u64; 2], [0u64; 2]);
+    let (mut emu_at_stop, mut emu_at_rest) = ([0.0f64; 2], [0.0f64; 2]);
     loop {
         if r.loop_end_s.is_none() && loop_done.load(Ordering::Relaxed) {
             r.loop_end_s = Some(clock.secs());
@@ -138,7 +135,7 @@ pub fn watch(
             stop_seen = false;
         } else if !stop_seen {
             stop_seen = true;
-            late_at_stop = [s[0].late, s[1].late];
+            emu_at_stop = [s[0].emu_t, s[1].emu_t];
             r.stop_qd_max = s
                 .iter()
                 .flat_map(|now| now.qd)
@@ -150,7 +147,7 @@ pub fn watch(
         }
         if moving {
             r.last_motion_s = Some(s[1].t);
-            late_at_rest = [s[0].late, s[1].late];
+            emu_at_rest = [s[0].emu_t, s[1].emu_t];
             r.moved_after_loop |= r.loop_end_s.is_some();
         }
         let drained = pending.iter().all(|p| p.load(Ordering::Relaxed) == 0);
@@ -164,16 +161,7 @@ pub fn watch(
         let d = clearance::measure(clr.config(), &fc, &fg).min().distance;
         r.min_clearance_m = r.min_clearance_m.min(d);
         if d < cfg.clearance.clearance_influence {
-            let t = s[1].t;
-            let room = r.damped.len() < DAMPED_INTERVALS;
-            match r.damped.last_mut() {
-                Some(iv) if in_zone => iv.1 = t,
-                _ if room => r.damped.push((s[0].t, t)),
-                _ => {}
-            }
-            in_zone = true;
-        } else {
-            in_zone = false;
+            clock.note_damper(s[1].t + DAMPER_MARGIN_S);
         }
         if d < cfg.clearance.clearance_stop {
             r.clearance_violations += 1;
@@ -189,9 +177,8 @@ pub fn watch(
             }
         }
     }
-    r.stop_paused_ticks = (0..2)
-        .map(|i| late_at_rest[i].saturating_sub(late_at_stop[i]))
-        .max()
-        .unwrap_or(0);
+    r.stop_to_rest_emulator_s = (0..2)
+        .map(|i| (emu_at_rest[i] - emu_at_stop[i]).max(0.0))
+        .fold(0.0, f64::max);
     r
 }

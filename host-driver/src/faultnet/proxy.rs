@@ -25,15 +25,28 @@ use super::{FaultKind, FaultPlan, Rng};
 pub struct Clock {
     pub t0: Instant,
     motion: &'static AtomicU64,
+    /// Until when [s since the origin] the monitor saw the arms inside the core's clearance
+    /// damper zone (plus a margin), as f64 bits.
+    damper_until: &'static AtomicU64,
 }
 
 impl Clock {
-    /// A new origin (leaks one word per run: a test tool).
+    /// A new origin (leaks two words per run: a test tool).
     pub fn new() -> Clock {
         Clock {
             t0: Instant::now(),
             motion: Box::leak(Box::new(AtomicU64::new(f64::NAN.to_bits()))),
+            damper_until: Box::leak(Box::new(AtomicU64::new(0f64.to_bits()))),
         }
+    }
+    /// The monitor saw the arms' true clearance inside the damper zone: until `until` [s since
+    /// the origin] a command is judged as shaped by the clearance damper.
+    pub fn note_damper(&self, until: f64) {
+        self.damper_until.store(until.to_bits(), Ordering::Relaxed);
+    }
+    /// Whether now is within the last [`Clock::note_damper`].
+    pub fn in_damper(&self) -> bool {
+        self.secs() <= f64::from_bits(self.damper_until.load(Ordering::Relaxed))
     }
     /// Seconds since the origin.
     pub fn secs(&self) -> f64 {

@@ -26,9 +26,6 @@ pub struct CommandLimits {
     pub stop_accel: f64,
 }
 
-/// Violations whose time [`CommandStats`] keeps.
-pub const VIOLATION_TIMES: usize = 16;
-
 /// The loop's speedj commands on one connection, as they went to the arm.
 #[derive(Clone, Copy, Debug, Default, serde::Serialize)]
 pub struct CommandStats {
@@ -36,9 +33,11 @@ pub struct CommandStats {
     /// Commands with some |qd_i| > qd_max_i, or |qd_i − previous qd_i| > qdd_max_i · dt.
     pub speed_violations: u64,
     pub accel_violations: u64,
-    /// When the first [`VIOLATION_TIMES`] violations passed [s from the run's start] (0: none),
-    /// to relate them to what the arms did then (the monitor's clearance).
-    pub violation_t: [f64; VIOLATION_TIMES],
+    /// Commands beyond a limit while the arms' true clearance was inside
+    /// `clearance.clearance_influence` (the monitor, [`super::proxy::Clock::in_damper`]): the
+    /// core's clearance damper shapes the command after its acceleration limit, on purpose.
+    /// Counted apart from the violations above.
+    pub damped: u64,
     /// The largest |qd_i| / qd_max_i and |Δqd_i| / (qdd_max_i · dt).
     pub max_speed_ratio: f64,
     pub max_accel_ratio: f64,
@@ -51,11 +50,7 @@ impl CommandStats {
         self.speedj += o.speedj;
         self.speed_violations += o.speed_violations;
         self.accel_violations += o.accel_violations;
-        for t in o.violation_t.iter().filter(|t| **t > 0.0) {
-            if let Some(slot) = self.violation_t.iter_mut().find(|s| **s == 0.0) {
-                *slot = *t;
-            }
-        }
+        self.damped += o.damped;
         self.max_speed_ratio = self.max_speed_ratio.max(o.max_speed_ratio);
         self.max_accel_ratio = self.max_accel_ratio.max(o.max_accel_ratio);
         if let Some(v) = o.first_violation {
@@ -147,17 +142,16 @@ impl Tap {
                 over_a |= r > 1.0 + 1e-9;
             }
         }
-        c.speed_violations += u64::from(over_v);
-        c.accel_violations += u64::from(over_a);
-
-        if over_v || over_a {
+        let damped = (over_v || over_a) && self.clock.is_some_and(|k| k.in_damper());
+        if damped {
+            c.damped += 1;
+        } else {
+            c.speed_violations += u64::from(over_v);
+            c.accel_violations += u64::from(over_a);
+        }
+        if (over_v || over_a) && !damped && c.first_violation.is_none() {
             let t = self.clock.map_or(f64::NAN, |k| k.secs());
-            if c.first_violation.is_none() {
-                c.first_violation = Some((t, qd, self.last_qd.unwrap_or_default()));
-            }
-            if let Some(slot) = c.violation_t.iter_mut().find(|s| **s == 0.0) {
-                *slot = t;
-            }
+            c.first_violation = Some((t, qd, self.last_qd.unwrap_or_default()));
         }
         self.last_qd = Some(qd);
     }
