@@ -33,9 +33,16 @@ pub struct CommandStats {
     /// Commands with some |qd_i| > qd_max_i, or |qd_i − previous qd_i| > qdd_max_i · dt.
     pub speed_violations: u64,
     pub accel_violations: u64,
+    /// Commands beyond a limit while the arms' true clearance was inside
+    /// `clearance.clearance_influence` (the monitor, [`super::proxy::Clock::in_damper`]): the
+    /// core's clearance damper shapes the command after its acceleration limit, on purpose.
+    /// Counted apart from the violations above.
+    pub damped: u64,
     /// The largest |qd_i| / qd_max_i and |Δqd_i| / (qdd_max_i · dt).
     pub max_speed_ratio: f64,
     pub max_accel_ratio: f64,
+    /// The first violation: when [s from the run's start], the command and the one before it.
+    pub first_violation: Option<(f64, [f64; 6], [f64; 6])>,
 }
 
 impl CommandStats {
@@ -43,8 +50,14 @@ impl CommandStats {
         self.speedj += o.speedj;
         self.speed_violations += o.speed_violations;
         self.accel_violations += o.accel_violations;
+        self.damped += o.damped;
         self.max_speed_ratio = self.max_speed_ratio.max(o.max_speed_ratio);
         self.max_accel_ratio = self.max_accel_ratio.max(o.max_accel_ratio);
+        if let Some(v) = o.first_violation {
+            if self.first_violation.is_none_or(|w| v.0 < w.0) {
+                self.first_violation = Some(v);
+            }
+        }
     }
 }
 
@@ -118,6 +131,7 @@ impl Tap {
         c.speedj += 1;
         let mut over_v = false;
         let mut over_a = false;
+
         for i in 0..6 {
             let r = qd[i].abs() / lim.qd_max[i];
             c.max_speed_ratio = c.max_speed_ratio.max(r);
@@ -128,8 +142,17 @@ impl Tap {
                 over_a |= r > 1.0 + 1e-9;
             }
         }
-        c.speed_violations += u64::from(over_v);
-        c.accel_violations += u64::from(over_a);
+        let damped = (over_v || over_a) && self.clock.is_some_and(|k| k.in_damper());
+        if damped {
+            c.damped += 1;
+        } else {
+            c.speed_violations += u64::from(over_v);
+            c.accel_violations += u64::from(over_a);
+        }
+        if (over_v || over_a) && !damped && c.first_violation.is_none() {
+            let t = self.clock.map_or(f64::NAN, |k| k.secs());
+            c.first_violation = Some((t, qd, self.last_qd.unwrap_or_default()));
+        }
         self.last_qd = Some(qd);
     }
 
