@@ -185,6 +185,51 @@ pub fn barrier_gain(r_hat: f64, d_a: f64, floor: f64) -> f64 {
     2.0 * (d_a - r) / den * ln
 }
 
+/// ln(1 − x²) for x² ∈ [0, 1), what eq. (9)'s gain needs per pair (x = (d_a − r̂)/d_a with
+/// r̂ clamped to [floor, d_a), so 1 − x² ∈ [floor/d_a, 1]): the per-cycle replacement of
+/// `libm::log1p(−x²)`, ≈ 40 instructions, branch-light and inlined.
+///
+/// With u = 1 − x² rounded: ln(1 − x²) = ln(u) · (−x²)/(u − 1) (the classic log1p correction,
+/// which keeps the relative accuracy for tiny x², where u − 1 loses digits); u = 1 gives −x².
+/// ln(u) = e ln 2 + ln m with u = 2^e m, m ∈ [√½, √2), and ln m = 2 atanh(s),
+/// s = (m − 1)/(m + 1), |s| ≤ 0.1716, by its Taylor series to s¹⁹ (remainder
+/// ≤ 2 s²¹/(21 (1 − s²)) < 1e-17). Only +, −, ×, ÷ and bit operations: correctly rounded on
+/// every IEEE-754 binary64 target, so the result is the same bits everywhere. Error against
+/// `libm::log1p(−x²)`: ≤ [`LN_1M_REL_ERR`] relative, tested over the barrier's range.
+/// For x² ≥ 1 or NaN the result is not finite or not meaningful; callers never pass those.
+/// Bounded work: O(1).
+#[inline]
+pub fn ln_1m(x2: f64) -> f64 {
+    let u = 1.0 - x2;
+    if !(u < 1.0) {
+        return -x2;
+    }
+    let bits = u.to_bits();
+    let mut e = ((bits >> 52) & 0x7ff) as i64 - 1023;
+    let mut m = f64::from_bits((bits & 0x000f_ffff_ffff_ffff) | 0x3ff0_0000_0000_0000);
+    if m > core::f64::consts::SQRT_2 {
+        m *= 0.5;
+        e += 1;
+    }
+    let s = (m - 1.0) / (m + 1.0);
+    let z = s * s;
+    // 2 atanh(s) = 2 (s + s³/3 + … + s¹⁹/19), Horner in z.
+    let p = 2.0
+        + z * (2.0 / 3.0
+            + z * (2.0 / 5.0
+                + z * (2.0 / 7.0
+                    + z * (2.0 / 9.0
+                        + z * (2.0 / 11.0
+                            + z * (2.0 / 13.0
+                                + z * (2.0 / 15.0 + z * (2.0 / 17.0 + z * (2.0 / 19.0)))))))));
+    let ln_u = e as f64 * core::f64::consts::LN_2 + s * p;
+    ln_u * (-x2 / (u - 1.0))
+}
+
+/// Relative error bound of [`ln_1m`] against `libm::log1p(−x²)` over x ∈ [0, 1 − 1e-4]
+/// (tested on a dense grid and random samples).
+pub const LN_1M_REL_ERR: f64 = 1e-15;
+
 /// A unit vector ⟂ `a`, chosen deterministically (cross with the axis of a's smallest
 /// component); (1, 0, 0) when a = 0. Used as the push direction when p̂ = p_o.
 pub fn fallback_normal(a: Vec3) -> Vec3 {
@@ -300,7 +345,7 @@ impl Ray {
 /// fallback direction), with the scalar factors of eqs. (9)–(10) folded into one:
 /// ω = (p̂ − p_s) × (p̂ − p_o) · s / (‖p̂ − p_o‖ ‖p̂ − p_s‖²), s the gain of [`barrier_gain`]
 /// (equal to `omega_jk`'s form up to rounding, tested). What every cycle evaluates per kept
-/// pair. Bounded work: O(1), one sqrt, one log1p, three divisions.
+/// pair. Bounded work: O(1), one sqrt, one [`ln_1m`], three divisions.
 #[inline]
 fn pair_omega(p_c: Vec3, ray: &Ray, p_o: Vec3, p: &UnveilParams) -> Option<Vec3> {
     let p_co = p_o - p_c;
@@ -327,7 +372,7 @@ fn pair_omega(p_c: Vec3, ray: &Ray, p_o: Vec3, p: &UnveilParams) -> Option<Vec3>
     let r = r_hat.max(p.barrier_floor);
     let x = (p.d_a - r) / p.d_a;
     let den = r * (2.0 * p.d_a - r);
-    let num = -2.0 * (p.d_a - r) * libm::log1p(-x * x);
+    let num = -2.0 * (p.d_a - r) * ln_1m(x * x);
     // Eqs. (9)–(10): ω = arm × u / ‖arm‖², u = s (p̂ − p_o)/‖p̂ − p_o‖.
     Some(if dist >= MIN_DIRECTION && dist.is_finite() {
         arm.cross(&d) * (num / (den * dist * n2))
@@ -468,6 +513,24 @@ impl CaptureRay {
             l,
             allowance: 1e-11 * (1.0 + p_c0.amax() + l),
         }
+    }
+
+    /// Distance [m] from `q` to the segment p_c0 → p_s (the point p_c0 for a zero-length
+    /// ray; NaN for a non-finite pivot, which no bound admits). Bounded work: O(1), one sqrt.
+    #[inline]
+    fn point_bound(&self, q: Vec3) -> f64 {
+        let aq = q - self.p_c0;
+        let t = if self.l2 > 0.0 {
+            aq.dot(&self.ab) / self.l2
+        } else if self.l2 == 0.0 {
+            0.0
+        } else {
+            return f64::NAN;
+        };
+        // `max`/`min` rather than `clamp`: no assertion, and NaN gives 0.
+        #[allow(clippy::manual_clamp)]
+        let t = t.max(0.0).min(1.0);
+        (aq - self.ab * t).norm()
     }
 
     /// [`reach_slack`] of `p_o`, or any value > `limit` when the plain bound already exceeds

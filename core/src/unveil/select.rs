@@ -48,6 +48,16 @@ pub const NODES_O: usize = 1 << (depth_for(crate::cloud::FRAME_CAP, LEAF_O) + 1)
 /// bound of that node pair becomes its size, see [`super::PairIndex::build`]). 16 bytes each.
 pub const NODE_QUEUE: usize = 16_384;
 
+/// Stack of the depth-first descent of a node pair that finds the queue full: 1 + the depths
+/// of both trees (≤ 10 + 14) entries suffice; 64 leave room.
+pub const DFS_STACK: usize = 64;
+
+const _: () = assert!(
+    DFS_STACK
+        > 2 + depth_for(crate::cloud::STEM_CAP, LEAF_S) as usize
+            + depth_for(crate::cloud::FRAME_CAP, LEAF_O) as usize
+);
+
 const _: () = assert!(LEAF_S >= 2 && LEAF_O >= 2 && NODE_QUEUE >= 1);
 
 /// Spreads the low 10 bits of `v` to every third bit (Morton interleave).
@@ -446,15 +456,22 @@ pub(super) struct Search<'a, const A: usize, const B: usize> {
 }
 
 impl<const A: usize, const B: usize> Search<'_, A, B> {
-    /// Every pair of node pair (pi, oi), pivot by pivot. Bounded work: O(|P| · |O|) slack
-    /// tests, O(log PAIR_CAP) per pair kept.
+    /// Every pair of node pair (pi, oi), pivot by pivot (a pivot whose ray is too far from
+    /// the obstacle node's ball skips it whole). Bounded work: O(|P|) ball tests and
+    /// O(|P| · |O|) slack tests, O(log PAIR_CAP) per pair kept.
     fn evaluate(&self, pi: usize, oi: usize, kept: &mut Kept<'_>) {
         let (pa, pb) = self.pt.range(pi);
         let (oa, ob) = self.ot.range(oi);
+        let (c_o, r_o) = self.ot.ball(oi);
         for &j in self.pperm.iter().take(pb).skip(pa) {
             let Some(ray) = self.rays.get(j as usize) else {
                 continue;
             };
+            // The obstacle node's ball against this pivot's own ray: a lower bound of the
+            // slack of each of its obstacles (as in `node_bound`, with ρ_P = 0).
+            if !(ray.point_bound(c_o) - r_o - self.reach_tol <= kept.limit()) {
+                continue;
+            }
             for &k in self.operm.iter().take(ob).skip(oa) {
                 let Some(&p_o) = self.obs.get(k as usize) else {
                     continue;
@@ -468,6 +485,63 @@ impl<const A: usize, const B: usize> Search<'_, A, B> {
                 }
                 kept.candidates += 1;
                 kept.offer(Pair { slack, j, k });
+            }
+        }
+    }
+
+    /// Depth-first branch and bound from node pair `start` (the smaller-bound child first), on
+    /// a stack of [`DFS_STACK`] entries: each step pops one node pair and pushes ≤ 2 children
+    /// one level deeper, so the stack never holds more than 1 + the two trees' depths. A push
+    /// that finds it full (impossible by that count) evaluates the node pair pair by pair.
+    /// Bounded work: as the best-first search on the node pairs below `start`.
+    fn descend(&self, start: NodePair, kept: &mut Kept<'_>) {
+        let mut stack = [NodePair::ZERO; DFS_STACK];
+        let mut n = 0usize;
+        if let Some(s) = stack.get_mut(0) {
+            *s = start;
+            n = 1;
+        }
+        while n > 0 {
+            n -= 1;
+            let Some(&e) = stack.get(n) else {
+                break;
+            };
+            if !(e.bound <= kept.admit()) {
+                continue;
+            }
+            let (pi, oi) = (e.p as usize, e.o as usize);
+            let (p_leaf, o_leaf) = (self.pt.is_leaf(pi), self.ot.is_leaf(oi));
+            if p_leaf && o_leaf {
+                self.evaluate(pi, oi, kept);
+                continue;
+            }
+            let split_p = !p_leaf && (o_leaf || self.pt.ball(pi).1 >= self.ot.ball(oi).1);
+            let child = |c: usize| {
+                let (ci, co) = if split_p {
+                    (2 * pi + c, oi)
+                } else {
+                    (pi, 2 * oi + c)
+                };
+                NodePair {
+                    bound: node_bound(self.p_c0, self.pt, ci, self.ot, co, self.reach_tol),
+                    p: ci as u32,
+                    o: co as u32,
+                }
+            };
+            let (a, b) = (child(0), child(1));
+            let (first, second) = if b.less(&a) { (b, a) } else { (a, b) };
+            // The larger below, the smaller on top (popped first).
+            for x in [second, first] {
+                if !(x.bound <= kept.admit()) {
+                    continue;
+                }
+                match stack.get_mut(n) {
+                    Some(s) => {
+                        *s = x;
+                        n += 1;
+                    }
+                    None => self.evaluate(x.p as usize, x.o as usize, kept),
+                }
             }
         }
     }
@@ -515,8 +589,9 @@ impl<const A: usize, const B: usize> Search<'_, A, B> {
                     o: co as u32,
                 };
                 if !queue.push(x) {
-                    // Queue full: this node pair pair by pair, now (exact, more work).
-                    self.evaluate(ci, co, kept);
+                    // Queue full: this node pair depth first, now (exact; only the visiting
+                    // order differs, so the threshold may tighten later).
+                    self.descend(x, kept);
                 }
             }
         }

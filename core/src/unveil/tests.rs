@@ -898,3 +898,38 @@ fn reach_slack_is_a_valid_and_tight_bound() {
 }
 
 mod selection;
+
+/// The barrier's specialised logarithm against libm's log1p: a dense grid of x = (d_a − r̂)/d_a
+/// over the barrier's range (r̂ from the floor 1e-3·d_a, and below it, up to d_a), tiny x² (where
+/// u − 1 loses digits), and random samples; the largest relative error is reported.
+#[test]
+fn ln_1m_matches_log1p_within_its_bound() {
+    let mut rng = Rng(0xBA55_0201);
+    let mut xs: Vec<f64> = (0..200_000)
+        .map(|i| i as f64 / 200_000.0 * (1.0 - 1e-4))
+        .collect();
+    for k in 1..200 {
+        xs.push(libm::pow(10.0, -(k as f64) * 0.1));
+    }
+    xs.extend([1e-200, 1e-160, 1e-9, 1e-8, 0.5, 0.7071, 0.7072, 1.0 - 1e-4]);
+    for _ in 0..200_000 {
+        xs.push(rng.range(0.0, 1.0 - 1e-4));
+    }
+    let mut worst: f64 = 0.0;
+    for x in xs {
+        let want = libm::log1p(-x * x);
+        let got = ln_1m(x * x);
+        let rel = if want == 0.0 {
+            got.abs()
+        } else {
+            ((got - want) / want).abs()
+        };
+        assert!(
+            rel <= LN_1M_REL_ERR,
+            "x = {x:e}: {got:e} vs {want:e} ({rel:e})"
+        );
+        worst = worst.max(rel);
+    }
+    std::eprintln!("ln_1m: largest relative error {worst:e}");
+    assert_eq!(ln_1m(0.0), 0.0);
+}
