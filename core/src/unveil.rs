@@ -61,7 +61,20 @@ pub const SLACK_EPS: f64 = 1e-9;
 /// [`BuildStatus::Truncated`] with the radius it stays exact in.
 pub const PAIR_CAP: usize = 8_192;
 
-const _: () = assert!(STEM_CAP <= u32::MAX as usize);
+/// Pivots per group of the first culling level of the fast path of [`PairIndex::build`]
+/// (pivots in Morton order): each group culls the frame's obstacles once against its central
+/// segment p_c → c_g with radius R + ρ_g, ρ_g = max ‖p_s − c_g‖ (a point p_c + λ(p_s − p_c) of a
+/// pivot's segment is within λ‖p_s − c_g‖ ≤ ρ_g of the central segment's point at λ). 64 pivots
+/// of a lab stem (≈ 190 over 7 cm) span ≈ 2.5 cm: a tube hardly wider than R.
+pub const GROUP_1: usize = 64;
+
+/// Pivots per sub-group of the second culling level (within a [`GROUP_1`] group): 8 lab pivots
+/// span a few mm, so each pivot's exact test sees ≈ (1 + ρ/R)² times the pairs it keeps.
+pub const GROUP_2: usize = 8;
+
+const _: () = assert!(
+    GROUP_2 >= 1 && GROUP_1 / GROUP_2 * GROUP_2 == GROUP_1 && STEM_CAP <= u32::MAX as usize
+);
 const _: () = assert!(PAIR_CAP > 0 && PAIR_CAP <= u32::MAX as usize);
 const _: () = assert!(FRAME_CAP < u32::MAX as usize);
 
@@ -997,6 +1010,34 @@ impl PairIndex {
             return BuildStatus::Complete;
         }
         let n_kept = n_kept.min(FRAME_CAP);
+        let keep_limit = self.margin + SLACK_EPS;
+        // The fast path: grouped culls and every surviving pair's exact slack, while no more
+        // than PAIR_CAP pairs qualify (the lab frames); otherwise the search below.
+        if let Some(len) = culled_pairs(
+            &Culled {
+                p_c0,
+                reach,
+                big_r,
+                tol,
+                keep_limit,
+                stem: &self.stem,
+                rays: &self.cap_rays,
+                order: self.pperm.get(..n_fin).unwrap_or(&[]),
+                obs: self.obs.get(..n_kept).unwrap_or(&[]),
+            },
+            &mut self.operm,
+            &mut self.list2,
+            &mut self.pairs,
+        ) {
+            let len = len.min(PAIR_CAP);
+            self.candidates = len as u64;
+            if let Some(v) = self.pairs.get_mut(..len) {
+                heap_sort_by(v, |a, b| a.less(b));
+            }
+            self.n_pairs = len;
+            self.exact_radius = self.margin;
+            return BuildStatus::Complete;
+        }
         select::morton_order(
             &self.obs[..n_kept],
             &mut self.operm,
@@ -1008,7 +1049,6 @@ impl PairIndex {
 
         // The best-first search (see `select`): the PAIR_CAP smallest (slack, j, k) with
         // slack ≤ margin, in a max-heap.
-        let keep_limit = self.margin + SLACK_EPS;
         let mut kept = select::Kept {
             v: &mut self.pairs,
             len: 0,
@@ -1209,6 +1249,107 @@ impl PairIndex {
     }
 }
 
+/// What the fast path of [`PairIndex::build`] reads.
+struct Culled<'a> {
+    p_c0: Vec3,
+    reach: f64,
+    big_r: f64,
+    tol: f64,
+    keep_limit: f64,
+    stem: &'a [Vec3],
+    rays: &'a [CaptureRay],
+    /// The finite pivots' indices, in Morton order.
+    order: &'a [u32],
+    /// The obstacles left by the whole-stem cull.
+    obs: &'a [Vec3],
+}
+
+/// The fast path of [`PairIndex::build`]: pivot groups of [`GROUP_1`] and sub-groups of
+/// [`GROUP_2`] (consecutive in Morton order) cull the obstacles against their central segment
+/// (radius R + ρ + tol), then each pivot computes the exact slack of the survivors. Writes the
+/// qualifying pairs (slack ≤ keep limit) to `pairs`, unsorted, and returns their number, or
+/// `None` as soon as more than [`PAIR_CAP`] qualify (the search then takes over).
+///
+/// Bounded work, with n_O' obstacles, n₁ left per group and n₂ per sub-group:
+/// ⌈n_S/G₁⌉ · n_O' + ⌈n_S/G₂⌉ · n₁ squared-distance tests and n_S · n₂ exact slacks, cut short
+/// at the (PAIR_CAP + 1)-th qualifying pair.
+fn culled_pairs(
+    c: &Culled<'_>,
+    list1: &mut [u32],
+    list2: &mut [u32],
+    pairs: &mut [Pair],
+) -> Option<usize> {
+    let n_fin = c.order.len();
+    let n_kept = c.obs.len();
+    let mut len = 0usize;
+    let mut g1 = 0usize;
+    while g1 < n_fin {
+        let e1 = (g1 + GROUP_1).min(n_fin);
+        let Some((c1, rho1)) = group_centre(c.stem, c.order, g1, e1) else {
+            g1 = e1;
+            continue;
+        };
+        let seg1 = Seg::new(c.p_c0, c1, c.big_r + rho1 + c.tol);
+        let n1 = seg1.cull(c.obs, 0..n_kept as u32, list1);
+        let mut g2 = g1;
+        while g2 < e1 {
+            let e2 = (g2 + GROUP_2).min(e1);
+            let Some((c2, rho2)) = group_centre(c.stem, c.order, g2, e2) else {
+                g2 = e2;
+                continue;
+            };
+            let seg2 = Seg::new(c.p_c0, c2, c.big_r + rho2 + c.tol);
+            let n2 = seg2.cull(c.obs, list1.iter().take(n1).copied(), list2);
+            for &j in c.order.iter().take(e2).skip(g2) {
+                let Some(ray) = c.rays.get(j as usize) else {
+                    continue;
+                };
+                for &k in list2.iter().take(n2) {
+                    let Some(&p_o) = c.obs.get(k as usize) else {
+                        continue;
+                    };
+                    let slack = ray.slack_below(p_o, c.reach, c.keep_limit);
+                    if !(slack <= c.keep_limit) {
+                        continue;
+                    }
+                    let Some(x) = pairs.get_mut(len) else {
+                        return None;
+                    };
+                    *x = Pair { slack, j, k };
+                    len += 1;
+                }
+            }
+            g2 = e2;
+        }
+        g1 = e1;
+    }
+    Some(len)
+}
+
+/// Centroid c and radius ρ = max ‖p_s − c‖ [m] of the pivots `order[from..to]`, or None when
+/// the range is empty. Bounded work: O(to − from).
+fn group_centre(stem: &[Vec3], order: &[u32], from: usize, to: usize) -> Option<(Vec3, f64)> {
+    let mut c = Vec3::zeros();
+    let mut n = 0usize;
+    for &j in order.iter().take(to).skip(from) {
+        if let Some(p) = stem.get(j as usize) {
+            c += p;
+            n += 1;
+        }
+    }
+    if n == 0 {
+        return None;
+    }
+    let c = c / n as f64;
+    let mut rho: f64 = 0.0;
+    for &j in order.iter().take(to).skip(from) {
+        if let Some(p) = stem.get(j as usize) {
+            rho = rho.max((p - c).norm());
+        }
+    }
+    Some((c, rho))
+}
+
 /// A segment a → b with a culling radius: [`Seg::near`] is true when a point lies within
 /// `radius` of it (squared distances, no sqrt; NaN points are never near).
 #[derive(Clone, Copy, Debug)]
@@ -1239,6 +1380,21 @@ impl Seg {
         let t = t.max(0.0).min(1.0);
         let d = aq - self.ab * t;
         d.dot(&d) <= self.r2
+    }
+
+    /// Writes to `out`, in order, the obstacle indices of `from` that are [`Seg::near`];
+    /// returns how many there are. Bounded work: O(number of indices in `from`).
+    fn cull(&self, obs: &[Vec3], from: impl Iterator<Item = u32>, out: &mut [u32]) -> usize {
+        let mut n = 0usize;
+        for k in from {
+            if obs.get(k as usize).is_some_and(|&p_o| self.near(p_o)) {
+                if let Some(x) = out.get_mut(n) {
+                    *x = k;
+                }
+                n += 1;
+            }
+        }
+        n
     }
 }
 
