@@ -51,8 +51,8 @@ pub const MIN_DIRECTION: f64 = 1e-12;
 pub const SLACK_EPS: f64 = 1e-9;
 
 /// Capacity of the pair list of [`PairIndex`]: the per-cycle bound of `step` (one ω_j,k, one
-/// sqrt and a log1p, ≈ 300 instructions with the loop, per evaluated pair: 8,192 terms ≈ 2.5M
-/// instructions, ≈ 0.3 ms on this machine). With the tight slack of [`reach_slack`] the
+/// sqrt and one [`ln_1m`], ≈ 240 instructions with the loop, per evaluated pair: 8,192 terms
+/// ≈ 2.0M instructions; docs/wcet.md). With the tight slack of [`reach_slack`] the
 /// simulated scenes keep ≈ 2,000 pairs per frame (the lab mock-up capture: 1,956 of 46,346
 /// within the plain distance bound); only `windy-canopy`'s densest frames exceed 8,192, and
 /// its run is non-exact in 189 cycles (17 at 32,768, the first cycles before any frame) and
@@ -62,7 +62,7 @@ pub const SLACK_EPS: f64 = 1e-9;
 pub const PAIR_CAP: usize = 8_192;
 
 /// Pivots per group of the first culling level of the fast path of [`PairIndex::build`]
-/// (pivots in Morton order): each group culls the frame's obstacles once against its central
+/// (pivots sorted along the stem's longest extent): each group culls the frame's obstacles once against its central
 /// segment p_c → c_g with radius R + ρ_g, ρ_g = max ‖p_s − c_g‖ (a point p_c + λ(p_s − p_c) of a
 /// pivot's segment is within λ‖p_s − c_g‖ ≤ ρ_g of the central segment's point at λ). 64 pivots
 /// of a lab stem (≈ 190 over 7 cm) span ≈ 2.5 cm: a tube hardly wider than R.
@@ -550,7 +550,7 @@ impl CaptureRay {
     /// `limit` (the tight bound is ≥ the plain one, so a caller's `> limit` decision is the
     /// same; the build skips the tightening of pairs it would refuse anyway).
     /// Bounded work: O(1), ≤ 3 sqrt.
-    #[inline]
+    #[inline(always)]
     fn slack_below(&self, p_o: Vec3, reach: f64, limit: f64) -> f64 {
         let (ab, l2, l) = (self.ab, self.l2, self.l);
         let aq = p_o - self.p_c0;
@@ -743,7 +743,8 @@ pub struct PairIndex {
     stem: [Vec3; STEM_CAP],
     /// Each pivot's ray at capture (build only).
     cap_rays: [CaptureRay; STEM_CAP],
-    /// Indices of the finite pivots, then the finite pivots in Morton order (build only).
+    /// Indices of the finite pivots (sorted along the stem for the fast path), and the finite
+    /// pivots in Morton order (build only).
     fin: [u32; STEM_CAP],
     pperm: [u32; STEM_CAP],
     /// The obstacles that survive the whole-stem cull, in slice order.
@@ -865,7 +866,10 @@ impl PairIndex {
     ///
     /// The kept set is exactly the [`PAIR_CAP`] smallest pairs by the total order (slack, j, k)
     /// among those with slack ≤ margin (+ [`SLACK_EPS`]), the same set and order as an
-    /// enumeration of all n_S · n_O pairs (tested against one, ties included). The search: both
+    /// enumeration of all n_S · n_O pairs (tested against one, ties included). Two paths: the
+    /// grouped cull ([`GROUP_1`], [`GROUP_2`], every survivor's exact slack) while no more than
+    /// [`PAIR_CAP`] pairs qualify (a lab frame: ≈ 10⁵ tests), abandoned at the
+    /// (PAIR_CAP + 1)-th qualifying pair for the best-first search. The search: both
     /// point sets in Morton order, an implicit box tree over each (leaves of
     /// [`select::LEAF_S`] pivots, [`select::LEAF_O`] obstacles), and node pairs visited from the
     /// smallest lower bound of their slacks up; a node pair is dropped when its bound exceeds
@@ -873,17 +877,20 @@ impl PairIndex {
     ///
     /// Bounded work, with n_S' ≤ n_S the finite pivots, n_O' ≤ n_O the obstacles left by the
     /// whole-stem cull, V the node pairs visited and E ≤ V · LEAF_S · LEAF_O the pair slacks
-    /// evaluated: O(n_S + n_O) for the copies, the cull and three radix passes per point set;
-    /// O(n_S' + n_O') for the trees; O(V log [`select::NODE_QUEUE`]) for the search's queue;
-    /// E slack tests ([`reach_slack`], O(1)) with O(log PAIR_CAP) per pair entering the kept
-    /// heap; O(PAIR_CAP log PAIR_CAP) for the final sort. V and E grow with what is kept: the
-    /// node pairs visited are those whose bound is at most the PAIR_CAP-th smallest slack (or
-    /// the margin), and the bound is within the two nodes' radii of their pairs' slacks. Worst
-    /// case, when every bound is loose (every pair's slack within a leaf's radius of the
-    /// PAIR_CAP-th smallest), E ≤ n_S' · n_O' and V ≤ 2 n_S' n_O' / (LEAF_S · LEAF_O): the
-    /// same order as the enumeration, never more. Measured (`precut bench --json`, see
-    /// docs/wcet.md): the adversarial frame (2,048 pivots × 43,392 obstacles, ≈ 26 M
-    /// candidate pairs within the margin) and the lab frames.
+    /// the search evaluates: O(n_S + n_O) for the copies and the whole-stem cull; the fast
+    /// path's ⌈n_S'/G₁⌉ · n_O' + ⌈n_S'/G₂⌉ · n₁ culling tests and n_S' · n₂ slacks (n₁, n₂ left
+    /// per group and sub-group), cut short at the (PAIR_CAP + 1)-th qualifying pair; then, for
+    /// the search, three radix passes per point set, O(n_S' + n_O') for the trees,
+    /// O(V log [`select::NODE_QUEUE`]) for the queue, E slack tests ([`reach_slack`], O(1))
+    /// with O(log PAIR_CAP) per pair entering the kept heap, and O(PAIR_CAP log PAIR_CAP) for
+    /// the final sort. V and E grow with what is kept: the node pairs visited are those whose
+    /// bound is at most the PAIR_CAP-th smallest slack (or the margin, until more than
+    /// PAIR_CAP qualify), and a bound is within the two nodes' radii of their pairs' slacks.
+    /// Worst case (every bound loose: every pair's slack within a leaf's radius of the
+    /// PAIR_CAP-th smallest), each pair is evaluated at most once: E ≤ n_S' · n_O' and
+    /// V ≤ 8 n_S' n_O' / (LEAF_S · LEAF_O), the order of the enumeration, never more.
+    /// Measured (`precut bench --json`, docs/wcet.md): the adversarial frame (2,048 pivots ×
+    /// 43,392 obstacles) and the lab frames.
     pub fn build(
         &mut self,
         p_c0: Vec3,
@@ -988,6 +995,41 @@ impl PairIndex {
         }
         self.ptree
             .build(&self.stem, &self.pperm, n_fin, select::LEAF_S);
+        // The fast path's groups: the finite pivots sorted along the longest extent of their
+        // box (ties by index), so that consecutive pivots are neighbours along the stem.
+        {
+            let mut lo = Vec3::repeat(f64::INFINITY);
+            let mut hi = Vec3::repeat(f64::NEG_INFINITY);
+            for &j in self.fin.iter().take(n_fin) {
+                if let Some(p) = self.stem.get(j as usize) {
+                    lo = lo.inf(p);
+                    hi = hi.sup(p);
+                }
+            }
+            let ext = hi - lo;
+            let axis = if ext.x >= ext.y && ext.x >= ext.z {
+                0
+            } else if ext.y >= ext.z {
+                1
+            } else {
+                2
+            };
+            let stem_buf = &self.stem;
+            let key = |j: u32| {
+                stem_buf.get(j as usize).map_or(0.0, |p| match axis {
+                    0 => p.x,
+                    1 => p.y,
+                    _ => p.z,
+                })
+            };
+            if let Some(order) = self.fin.get_mut(..n_fin) {
+                heap_sort_by(order, |a, b| match key(*a).total_cmp(&key(*b)) {
+                    core::cmp::Ordering::Less => true,
+                    core::cmp::Ordering::Greater => false,
+                    core::cmp::Ordering::Equal => a < b,
+                });
+            }
+        }
         // Level 0: every obstacle against the whole stem's ball around its central segment
         // (exact cull of the ones no ray can reach); the survivors keep their slice order.
         let (c0, rho0) = self.ptree.ball(1);
@@ -1022,7 +1064,7 @@ impl PairIndex {
                 keep_limit,
                 stem: &self.stem,
                 rays: &self.cap_rays,
-                order: self.pperm.get(..n_fin).unwrap_or(&[]),
+                order: self.fin.get(..n_fin).unwrap_or(&[]),
                 obs: self.obs.get(..n_kept).unwrap_or(&[]),
             },
             &mut self.operm,
@@ -1258,14 +1300,14 @@ struct Culled<'a> {
     keep_limit: f64,
     stem: &'a [Vec3],
     rays: &'a [CaptureRay],
-    /// The finite pivots' indices, in Morton order.
+    /// The finite pivots' indices, sorted along the stem.
     order: &'a [u32],
     /// The obstacles left by the whole-stem cull.
     obs: &'a [Vec3],
 }
 
 /// The fast path of [`PairIndex::build`]: pivot groups of [`GROUP_1`] and sub-groups of
-/// [`GROUP_2`] (consecutive in Morton order) cull the obstacles against their central segment
+/// [`GROUP_2`] (consecutive along the stem) cull the obstacles against their central segment
 /// (radius R + ρ + tol), then each pivot computes the exact slack of the survivors. Writes the
 /// qualifying pairs (slack ≤ keep limit) to `pairs`, unsorted, and returns their number, or
 /// `None` as soon as more than [`PAIR_CAP`] qualify (the search then takes over).
