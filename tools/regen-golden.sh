@@ -7,6 +7,9 @@
 #
 # - <scene>.trace: the first second of three scenes at their own seeds (29 frames, 501 cycles):
 #   the reach/unveil phase with the stem visible in most frames.
+# - mockup-vine-whole.trace: a whole run of the mock-up through reach, bimanual and pre-cut,
+#   with the camera at 10 frames per second (fixtures/scenes/mockup-vine-10fps.json; at 30 the
+#   run's 871 compact frames alone take 32 MB, over the fixtures' budget of 25 MB).
 # - fault-<name>.trace: the mock-up with one core fault provoked from t = 0.1 s by changing
 #   what the core is handed (`precut record --inject`, sizes from the configuration), until
 #   0.4 s: one trace per fault the core latches. The clearance is provoked from t = 0 (the arm
@@ -22,6 +25,9 @@ for scene in mockup-vine open-stem wire-near-stem; do
         --out "fixtures/golden/$scene.trace"
     echo
 done
+target/debug/precut record --scene fixtures/scenes/mockup-vine-10fps.json --level 9 \
+    --out fixtures/golden/mockup-vine-whole.trace
+echo
 for fault in non-finite time-backwards frame-timeout force-limit joint-margin clearance; do
     duration=0.4
     at=0.1

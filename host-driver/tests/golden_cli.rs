@@ -151,7 +151,7 @@ fn cut_and_unknown_version_files_are_named_errors() {
     assert_eq!(r.code, Some(2));
     assert!(
         r.stderr
-            .contains("header byte 8: unknown format version 7 (this build reads versions 1 to 2)"),
+            .contains("header byte 8: unknown format version 7 (this build reads versions 1 to 3)"),
         "{}",
         r.stderr
     );
@@ -182,7 +182,7 @@ fn verify_json_keys_and_a_flipped_frame_byte() {
         ]
     );
     assert_eq!(v["result"], "ok");
-    assert_eq!(v["format"], 2);
+    assert_eq!(v["format"], "v3-compact");
     assert!(v["first_mismatch"].is_null() && v["truncated"].is_null());
     assert_eq!(
         v["records"].as_u64(),
@@ -201,6 +201,43 @@ fn verify_json_keys_and_a_flipped_frame_byte() {
         r.stderr.contains("record ") && r.stderr.contains("chunk at file byte"),
         "{}",
         r.stderr
+    );
+    std::fs::remove_file(dst).unwrap();
+}
+
+/// A compact frame whose depth image no longer rebuilds the recorded points (one pixel's
+/// depth changed, the points' digest kept): exit 2, naming the record and its body byte.
+#[test]
+fn a_compact_frame_that_does_not_rebuild_is_a_located_error() {
+    let mut r = TraceReader::new(File::open(repo().join(GOLDEN)).unwrap()).unwrap();
+    let mut index = None;
+    for i in 0.. {
+        match r.next_record().unwrap() {
+            Some(Record::Ingest { frame, .. }) if frame.depth.is_some() && i > 100 => {
+                index = Some(i);
+                break;
+            }
+            Some(Record::End { .. }) | None => break,
+            Some(_) => {}
+        }
+    }
+    let index = index.expect("no compact frame after record 100");
+    let dst = temp("pixel.trace");
+    altered(&repo().join(GOLDEN), &dst, index, |rec| {
+        let Record::Ingest { frame, .. } = rec else {
+            panic!("not a frame")
+        };
+        let d = frame.depth.as_mut().unwrap();
+        let k = d.depth.iter().position(|z| *z > 0.0).unwrap() + 500;
+        d.depth[k] = f32::from_bits(d.depth[k].to_bits() ^ 0x40);
+    });
+    let r = precut(&["verify", dst.to_str().unwrap(), "--json"]);
+    assert_eq!(r.code, Some(2), "{}\n{}", r.stdout, r.stderr);
+    let e = json(&r.stdout)["error"].as_str().unwrap().to_string();
+    assert!(
+        e.starts_with(&format!("record {index} at body byte "))
+            && e.contains("reconstruction does not match"),
+        "{e}"
     );
     std::fs::remove_file(dst).unwrap();
 }

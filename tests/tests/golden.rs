@@ -2,7 +2,8 @@
 //! equal, bit for bit. A failure here means the core's outputs changed: if the change is
 //! intended, regenerate the traces with `tools/regen-golden.sh` and commit them.
 //!
-//! The set covers what it is there for: the scenes' reach/unveil phase, and one trace for each
+//! The set covers what it is there for: the scenes' reach/unveil phase, a whole run of the
+//! mock-up through reach, bimanual and pre-cut (`mockup-vine-whole`), and one trace for each
 //! fault the core latches (`fault-<name>.trace`, which must latch that fault). What is compared
 //! is what each trace carries; nothing here depends on a value of the core's outputs.
 
@@ -37,7 +38,9 @@ fn every_golden_trace_verifies() {
         .map(|p| p.file_stem().unwrap().to_string_lossy().into_owned())
         .collect();
     assert!(
-        names.iter().any(|n| n == "mockup-vine") && names.len() >= 3,
+        names.iter().any(|n| n == "mockup-vine")
+            && names.iter().any(|n| n == "mockup-vine-whole")
+            && names.len() >= 4,
         "{names:?}"
     );
     for (stem, _) in FAULTS {
@@ -55,13 +58,45 @@ fn every_golden_trace_verifies() {
             v.mismatch
         );
         assert_eq!(v.truncated, None, "{}", f.display());
+        // Written by this build's recorder: format 3, every frame stored as its depth image.
+        assert_eq!((v.format, v.compact_frames), (3, v.frames), "{name}: {v:?}");
         match FAULTS.iter().find(|(stem, _)| stem == name) {
             Some((_, fault)) => {
                 assert!(v.faults_seen.contains(fault), "{name}: {v:?}");
                 assert!(v.phases_seen.contains(&"fault"), "{name}: {v:?}");
             }
+            None if name == "mockup-vine-whole" => {
+                assert_eq!(v.phases_seen, ["reach", "bimanual", "precut"], "{v:?}");
+                assert!(v.faults_seen.is_empty(), "{v:?}");
+            }
             None => assert!(v.frames >= 20 && v.cycles >= 500, "{v:?}"),
         }
     }
     assert!(total <= 25 << 20, "fixtures/golden/ holds {total} bytes");
+}
+
+/// A damaged fixture (a flipped byte inside a chunk of compact frames, a cut, a wrong version)
+/// is an error naming the record and the byte (`precut verify` exits 2 on it), never a panic.
+#[test]
+fn a_damaged_fixture_is_a_located_error() {
+    let good = std::fs::read(golden_dir().join("mockup-vine.trace")).unwrap();
+    let mut flipped = good.clone();
+    let mid = good.len() / 2;
+    flipped[mid] ^= 0x20;
+    let mut version = good.clone();
+    version[8] = 9;
+    for (what, bytes) in [
+        ("flipped", &flipped[..]),
+        ("cut", &good[..mid]),
+        ("version", &version[..]),
+    ] {
+        let e = precut_host::golden::verify(bytes)
+            .err()
+            .unwrap_or_else(|| panic!("{what}: accepted"))
+            .to_string();
+        assert!(e.contains("byte"), "{what}: {e}");
+        if what != "version" {
+            assert!(e.starts_with("record "), "{what}: {e}");
+        }
+    }
 }

@@ -1,6 +1,6 @@
-//! Any bytes: the golden-trace reader (versions 1 and 2: plain, zlib and chunked bodies,
-//! ingest, adopt and step records, truncated end records) returns records or a located error,
-//! never panics; and `verify` (configuration, frame rebuild, replay) never panics either.
+//! Any bytes: the golden-trace reader (versions 1 to 3: plain, zlib and chunked bodies,
+//! ingest, adopt and step records, frames as points or as depth images, truncated end
+//! records) returns records or a located error, never panics; and `verify` (configuration, frame rebuild, replay) never panics either.
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;

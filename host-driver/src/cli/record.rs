@@ -1,5 +1,5 @@
 //! `precut record --scene NAME|FILE --out FILE [--seed N] [--duration S] [--config FILE]
-//! [--level L]` (the same as `precut sim --record FILE` without the figures): a simulated run with the core controller, every core call (inputs and
+//! [--level L] [--format 1|2|3] [--hardware ideal|ur5e-d415] [--inject FAULT --inject-at S]` (the same as `precut sim --record FILE` without the figures): a simulated run with the core controller, every core call (inputs and
 //! outputs) written to a golden trace (format: [`crate::golden`]). Prints a JSON summary;
 //! exit 0 when the trace is written (whatever the run's outcome), 2 on bad input or a failure
 //! (nothing written then).
@@ -38,9 +38,15 @@ pub struct Args {
     /// non-finite, time-backwards, frame-timeout, force-limit, joint-margin, clearance.
     #[arg(long, value_name = "FAULT")]
     pub inject: Option<String>,
-    /// Format version to write: 2 (chunked body), or 1 (one zlib stream; to compare sizes).
-    #[arg(long, value_name = "V", default_value_t = 2)]
+    /// Format version to write: 3 (chunked body, frames stored as their depth image where it
+    /// rebuilds them bit for bit), 2 (chunked, frames as points) or 1 (one zlib stream; to
+    /// compare sizes).
+    #[arg(long, value_name = "V", default_value_t = 3)]
     pub format: u32,
+    /// Sensor hardware profile, as `precut sim --hardware`: ideal or ur5e-d415 (its depth
+    /// image has holes and flying pixels; they are part of the image a compact frame stores).
+    #[arg(long, value_name = "PROFILE")]
+    pub hardware: Option<String>,
     /// Simulated time from which --inject acts [s].
     #[arg(long, value_name = "S", default_value_t = 0.1, requires = "inject")]
     pub inject_at: f64,
@@ -48,15 +54,18 @@ pub struct Args {
 
 /// The whole subcommand: the JSON summary, or the error (exit 2).
 pub fn run(args: &Args) -> Result<Value> {
-    let scene = Scene::load(&args.scene)?;
+    let mut scene = Scene::load(&args.scene)?;
+    if let Some(h) = &args.hardware {
+        scene.hardware = crate::sim::scene::Hardware::parse(h)?;
+    }
     let cfg = config_for(&scene, args.config.as_deref())?;
     if let Some(d) = args.duration {
         if !(d.is_finite() && d > 0.0 && d <= 3600.0) {
             bail!("--duration must be in (0, 3600] s, got {d}");
         }
     }
-    if !(1..=2).contains(&args.format) {
-        bail!("--format must be 1 or 2, got {}", args.format);
+    if !(1..=3).contains(&args.format) {
+        bail!("--format must be 1, 2 or 3, got {}", args.format);
     }
     if args.level > 9 {
         bail!("--level must be 0..=9, got {}", args.level);
@@ -96,6 +105,7 @@ pub fn run(args: &Args) -> Result<Value> {
         "frames": r.frames,
         "cycles": r.cycles,
         "stem_frames": r.stem_frames,
+        "compact_frames": r.compact_frames,
         "bytes": r.bytes,
         "final_phase": r.summary.final_phase,
         "bimanual_start_s": r.summary.bimanual_start_s,

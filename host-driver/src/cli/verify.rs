@@ -4,7 +4,7 @@
 //! field and both values); exit 2 when the file cannot be read or is malformed (the message
 //! names the record index and the byte offset; with `--json` also as JSON on stdout).
 //!
-//! `--json` prints exactly {`format`, `records`, `frames`, `cycles`, `phases_seen`,
+//! `--json` prints exactly {`format` (`v1`, `v2` or `v3-compact`), `records`, `frames`, `cycles`, `phases_seen`,
 //! `faults_seen`, `truncated`, `result`, `first_mismatch`}: `result` is `ok`, `mismatch` or
 //! `error`; `first_mismatch` is `null` or {`record`, `cycle`, `t`, `field`, `expected`,
 //! `got`} (`expected`: the recorded value, `got`: the replayed one); `truncated` is `null`
@@ -28,10 +28,19 @@ pub struct Args {
     pub json: bool,
 }
 
+/// The name of a format version in `--json`: `v1`, `v2` (frames as points) or `v3-compact`
+/// (frames as their depth image where it rebuilds them, else as points).
+pub fn format_name(version: u32) -> String {
+    match version {
+        3 => "v3-compact".to_string(),
+        v => format!("v{v}"),
+    }
+}
+
 /// The `--json` object of a replay.
 pub fn json_of(v: &Verified) -> serde_json::Value {
     json!({
-        "format": v.format,
+        "format": format_name(v.format),
         "records": v.records,
         "frames": v.frames,
         "cycles": v.cycles,

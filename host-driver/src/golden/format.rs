@@ -12,12 +12,13 @@ use precut_core::cloud::{Dropped, FRAME_CAP, STEM_CAP};
 use precut_core::controller::Measurements;
 use precut_core::Vec3;
 
+use super::compact::{self, DepthFrame, FIXED_LEN};
 use super::fields::{Value, TEXT_CAP};
 
 /// The first 8 bytes of every trace.
 pub const MAGIC: [u8; 8] = *b"PRECUTGT";
-/// The format version this build writes (it reads 1 and 2).
-pub const VERSION: u32 = 2;
+/// The format version this build writes (it reads 1 to 3).
+pub const VERSION: u32 = 3;
 /// The oldest format version this build reads.
 pub const VERSION_MIN: u32 = 1;
 /// Longest scene name [bytes].
@@ -41,6 +42,10 @@ pub const CHUNK_TARGET: usize = 1 << 20;
 pub const CHUNK_CAP: usize = 4 << 20;
 /// Longest reason of a truncated recording [bytes].
 pub const REASON_CAP: usize = 255;
+/// Version 3: how a frame's points are stored (the byte before its common fields).
+const FRAME_POINTS: u8 = 0;
+/// Version 3: the frame as its depth image ([`crate::golden::compact`]).
+const FRAME_DEPTH: u8 = 1;
 
 /// Record kinds (first byte of a record).
 const KIND_INGEST: u8 = b'F';
@@ -112,6 +117,9 @@ pub struct FrameIn {
     pub dropped: Dropped,
     pub stem: Vec<Vec3>,
     pub rest: Vec<Vec3>,
+    /// Version 3: what the host built the points from, when the frame is stored compactly
+    /// (the points above are then its reconstruction).
+    pub depth: Option<DepthFrame>,
 }
 
 /// One call of the core with what it returned.
@@ -180,6 +188,9 @@ pub struct FrameView<'a> {
     pub dropped: Dropped,
     pub stem: &'a [Vec3],
     pub rest: &'a [Vec3],
+    /// Store the frame as this image (version 3) rather than its points: only when the
+    /// image reproduces the points ([`DepthFrame::reproduces`]).
+    pub depth: Option<&'a DepthFrame>,
 }
 
 impl<'a> FrameView<'a> {
@@ -192,6 +203,15 @@ impl<'a> FrameView<'a> {
             dropped: f.dropped(),
             stem: f.stem(),
             rest: f.rest(),
+            depth: None,
+        }
+    }
+
+    /// As [`FrameView::of`], stored as `depth` (checked by the caller).
+    pub fn compact(f: &'a precut_core::cloud::Frame, depth: &'a DepthFrame) -> Self {
+        FrameView {
+            depth: Some(depth),
+            ..FrameView::of(f)
         }
     }
 }
@@ -206,6 +226,7 @@ impl FrameIn {
             dropped: self.dropped,
             stem: &self.stem,
             rest: &self.rest,
+            depth: self.depth.as_ref(),
         }
     }
 }
@@ -337,8 +358,17 @@ fn values(buf: &mut Vec<u8>, vs: &[Value]) -> io::Result<()> {
     Ok(())
 }
 
-/// A frame's fields as the format stores them (after the record's time).
-fn frame_bytes(b: &mut Vec<u8>, f: &FrameView<'_>) {
+/// A frame's fields as the format stores them (after the record's time): in version 3 an
+/// encoding byte, then the common fields, then the points or the depth image.
+fn frame_bytes(b: &mut Vec<u8>, f: &FrameView<'_>, version: u32) {
+    let depth = f.depth.filter(|_| version >= 3);
+    if version >= 3 {
+        b.push(if depth.is_some() {
+            FRAME_DEPTH
+        } else {
+            FRAME_POINTS
+        });
+    }
     f64s(b, &[f.t_capture]);
     vec3(b, &f.p_c);
     vec3(b, &f.p_g);
@@ -349,6 +379,10 @@ fn frame_bytes(b: &mut Vec<u8>, f: &FrameView<'_>) {
     }
     b.extend_from_slice(&(f.stem.len() as u32).to_le_bytes());
     b.extend_from_slice(&(f.rest.len() as u32).to_le_bytes());
+    if let Some(d) = depth {
+        d.encode(compact::digest(f.stem, f.rest, f.dropped), b);
+        return;
+    }
     // Byte planes: byte k of every coordinate, then byte k + 1, … (the high bytes of
     // neighbouring points are alike, so the planes compress well).
     let n = 3 * (f.stem.len() + f.rest.len());
@@ -427,7 +461,7 @@ impl<W: Write + Seek> TraceWriter<W> {
         b.clear();
         b.push(KIND_INGEST);
         f64s(b, &[t]);
-        frame_bytes(b, f);
+        frame_bytes(b, f, self.version);
         values(b, outputs)?;
         // Counted first: a failed chunk still holds the record (see `finish_after_error`).
         self.frames += 1;
@@ -451,7 +485,7 @@ impl<W: Write + Seek> TraceWriter<W> {
         f64s(b, &[t]);
         b.push(u8::from(centre.is_some()));
         vec3(b, &centre.unwrap_or_else(Vec3::zeros));
-        frame_bytes(b, f);
+        frame_bytes(b, f, self.version);
         values(b, outputs)?;
         // Counted first: a failed chunk still holds the record (see `finish_after_error`).
         self.frames += 1;
@@ -560,7 +594,7 @@ impl<W: Write + Seek + SetLen> TraceWriter<W> {
             ));
         };
         // Count what the last whole chunk holds: re-read nothing, count the records dropped.
-        let dropped = RecordCounts::of(&c.raw);
+        let dropped = RecordCounts::of(&c.raw, self.version);
         let frames = self.frames - dropped.frames.min(self.frames);
         let cycles = self.cycles - dropped.cycles.min(self.cycles);
         let tr = Truncation {
@@ -594,8 +628,8 @@ struct RecordCounts {
 }
 
 impl RecordCounts {
-    fn of(raw: &[u8]) -> RecordCounts {
-        let mut r = TraceBody::new(raw);
+    fn of(raw: &[u8], version: u32) -> RecordCounts {
+        let mut r = TraceBody::new(raw, version);
         let (mut frames, mut cycles) = (0, 0);
         while let Some(k) = r.skip_record() {
             match k {
@@ -612,11 +646,12 @@ impl RecordCounts {
 struct TraceBody<'a> {
     b: &'a [u8],
     at: usize,
+    version: u32,
 }
 
 impl<'a> TraceBody<'a> {
-    fn new(b: &'a [u8]) -> Self {
-        TraceBody { b, at: 0 }
+    fn new(b: &'a [u8], version: u32) -> Self {
+        TraceBody { b, at: 0, version }
     }
     fn take(&mut self, n: usize) -> Option<&'a [u8]> {
         let s = self.b.get(self.at..self.at.checked_add(n)?)?;
@@ -628,9 +663,23 @@ impl<'a> TraceBody<'a> {
         Some(u32::from_le_bytes([s[0], s[1], s[2], s[3]]) as usize)
     }
     fn frame(&mut self) -> Option<()> {
+        let enc = if self.version >= 3 {
+            self.take(1)?[0]
+        } else {
+            FRAME_POINTS
+        };
         self.take(8 * 8 + 16)?;
         let n = self.u32()? + self.u32()?;
-        self.take(24 * n)?;
+        if enc == FRAME_DEPTH {
+            let fixed = self.take(FIXED_LEN)?;
+            let w = usize::from(u16::from_le_bytes([fixed[9], fixed[10]]));
+            let h = usize::from(u16::from_le_bytes([fixed[11], fixed[12]]));
+            let mask = self.take((w * h).div_ceil(8))?;
+            let n_valid = compact::valid_pixels(mask, w * h);
+            self.take(n_valid.div_ceil(8) + 4 * n_valid)?;
+        } else {
+            self.take(24 * n)?;
+        }
         Some(())
     }
     fn values(&mut self) -> Option<()> {
@@ -818,6 +867,10 @@ pub struct TraceReader<R: Read> {
     ended: bool,
     /// Offset of the record being read.
     at: u64,
+    /// Version 3: the frame that compact frames are rebuilt into (made at the first one).
+    scratch: Option<Box<precut_core::cloud::Frame>>,
+    /// Version 3: frames read that were stored as their depth image.
+    compact_frames: u64,
 }
 
 /// Reads exactly `N` bytes of the header.
@@ -956,7 +1009,14 @@ impl<R: Read> TraceReader<R> {
             cycles: 0,
             ended: false,
             at: 0,
+            scratch: None,
+            compact_frames: 0,
         })
+    }
+
+    /// Frames read so far that were stored as their depth image (version 3).
+    pub fn compact_frames(&self) -> u64 {
+        self.compact_frames
     }
 
     pub fn header(&self) -> &Header {
@@ -1092,6 +1152,14 @@ impl<R: Read> TraceReader<R> {
     }
 
     fn frame(&mut self) -> Result<FrameIn, TraceError> {
+        let enc = if self.version >= 3 {
+            match self.u8("frame encoding")? {
+                b @ (FRAME_POINTS | FRAME_DEPTH) => b,
+                b => return Err(self.err(format!("frame encoding {b} (0 points, 1 depth image)"))),
+            }
+        } else {
+            FRAME_POINTS
+        };
         let t_capture = self.f64("capture time")?;
         let p_c = self.vec3("p_c")?;
         let p_g = self.vec3("p_g")?;
@@ -1118,6 +1186,9 @@ impl<R: Read> TraceReader<R> {
                 "{n_s} stem + {n_r} other points (at most {STEM_CAP} stem, {FRAME_CAP} in all)"
             )));
         }
+        if enc == FRAME_DEPTH {
+            return self.depth_frame(t_capture, p_c, p_g, stem_range, dropped, n_s, n_r);
+        }
         let n = 3 * (n_s + n_r);
         let mut planes = vec![0u8; 8 * n];
         self.fill(&mut planes, "points")?;
@@ -1142,6 +1213,65 @@ impl<R: Read> TraceReader<R> {
             dropped,
             stem,
             rest,
+            depth: None,
+        })
+    }
+
+    /// A compact frame after its common fields: the image, rebuilt into points and checked
+    /// against the recorded counts and digest (a mismatch is an error naming the record).
+    #[allow(clippy::too_many_arguments)]
+    fn depth_frame(
+        &mut self,
+        t_capture: f64,
+        p_c: Vec3,
+        p_g: Vec3,
+        stem_range: f64,
+        dropped: Dropped,
+        n_s: usize,
+        n_r: usize,
+    ) -> Result<FrameIn, TraceError> {
+        let mut fixed = [0u8; FIXED_LEN];
+        self.fill(&mut fixed, "depth image header")?;
+        let fx =
+            compact::Fixed::parse(&fixed).map_err(|e| self.err(format!("depth image: {e}")))?;
+        let mut mask = vec![0u8; fx.mask_len()];
+        self.fill(&mut mask, "depth image validity bits")?;
+        let n = compact::valid_pixels(&mask, fx.width * fx.height);
+        let mut rest = vec![0u8; n.div_ceil(8) + 4 * n];
+        self.fill(&mut rest, "depth image pixels")?;
+        let depth = fx
+            .decode(&mask, &rest)
+            .map_err(|e| self.err(format!("depth image: {e}")))?;
+        let f = self
+            .scratch
+            .get_or_insert_with(|| Box::new(precut_core::cloud::Frame::new()));
+        let rebuilt = depth.rebuild(t_capture, p_c, p_g, stem_range, f);
+        let got = (
+            f.stem().len(),
+            f.rest().len(),
+            f.dropped(),
+            compact::digest(f.stem(), f.rest(), f.dropped()),
+        );
+        let (stem, rest) = (f.stem().to_vec(), f.rest().to_vec());
+        rebuilt.map_err(|e| self.err(format!("depth image: {e}")))?;
+        if got != (n_s, n_r, dropped, fx.digest) {
+            return Err(self.err(format!(
+                "the depth image's reconstruction does not match the recorded frame: \
+                 {} stem + {} other points, drops {:?}, digest 0x{:016x}; recorded {n_s} + \
+                 {n_r}, {dropped:?}, 0x{:016x}",
+                got.0, got.1, got.2, got.3, fx.digest
+            )));
+        }
+        self.compact_frames += 1;
+        Ok(FrameIn {
+            t_capture,
+            p_c,
+            p_g,
+            stem_range,
+            dropped,
+            stem,
+            rest,
+            depth: Some(depth),
         })
     }
 
@@ -1305,6 +1435,7 @@ mod tests {
             rest: (0..50)
                 .map(|i| Vec3::new(0.01 * i as f64, -0.0, 1.0 / (i + 1) as f64))
                 .collect(),
+            depth: None,
         }
     }
 
@@ -1431,10 +1562,10 @@ mod tests {
         assert!(err(b"").contains("header byte 0"), "{}", err(b""));
         assert!(err(b"GARBAGE!xxxx").contains("not a precut golden trace"));
         let mut v = good.clone();
-        v[8] = 3;
+        v[8] = 4;
         assert_eq!(
             err(&v),
-            "header byte 8: unknown format version 3 (this build reads versions 1 to 2)"
+            "header byte 8: unknown format version 4 (this build reads versions 1 to 3)"
         );
         let mut v = good.clone();
         v[12] = 9;
@@ -1639,6 +1770,168 @@ mod tests {
         assert!(e.contains("truncated"), "{e}");
     }
 
+    /// A frame rebuilt from a small depth image, with the image kept (a compact frame).
+    pub(crate) fn compact_frame() -> FrameIn {
+        use crate::sim::camera::DepthIntrinsics;
+        let (w, h) = (24, 16);
+        let mut depth = vec![0.0f32; w * h];
+        let mut stem = vec![false; w * h];
+        for (i, z) in depth.iter_mut().enumerate() {
+            if i % 7 != 2 {
+                *z = 0.35 + 0.0007 * (i % w) as f32 + 2e-5 * ((i * 7919) % 17) as f32;
+                stem[i] = (i % w) > 10 && (i % w) < 13;
+            }
+        }
+        let d = DepthFrame {
+            intrinsics: DepthIntrinsics {
+                fx: 665.0,
+                fy: 665.0,
+                cx: 36.0,
+                cy: 24.0,
+                decimation: 3,
+            },
+            width: w,
+            height: h,
+            translation: [0.1, -0.2, 0.3],
+            rotation: [0.0, 0.6, 0.0, 0.8],
+            depth,
+            stem,
+        };
+        let mut f = Box::new(precut_core::cloud::Frame::new());
+        d.rebuild(
+            0.5,
+            Vec3::new(0.1, -0.2, 0.3),
+            Vec3::new(0.4, 0.0, 0.2),
+            0.7,
+            &mut f,
+        )
+        .unwrap();
+        assert!(!f.stem().is_empty() && f.rest().len() > 100);
+        FrameIn {
+            t_capture: 0.5,
+            p_c: f.p_c(),
+            p_g: f.p_g(),
+            stem_range: 0.7,
+            dropped: f.dropped(),
+            stem: f.stem().to_vec(),
+            rest: f.rest().to_vec(),
+            depth: Some(d),
+        }
+    }
+
+    fn compact_records() -> Vec<Record> {
+        let mut recs = sample_records();
+        recs.push(Record::Ingest {
+            t: 0.5,
+            frame: compact_frame(),
+            outputs: vec![Value::Text("accepted".into())],
+        });
+        recs.push(Record::Adopt {
+            t: 0.6,
+            centre: Some(Vec3::new(0.5, 0.0, 0.25)),
+            frame: compact_frame(),
+            outputs: vec![],
+        });
+        recs
+    }
+
+    /// Version 3: compact frames read back as their image and its reconstruction, smaller
+    /// than their points; version 2 of the same records stores the points.
+    #[test]
+    fn compact_frames_round_trip_and_are_smaller() {
+        let recs = compact_records();
+        for c in [Compression::None, Compression::Chunked(6)] {
+            let bytes = write_bytes(c, &recs);
+            let mut r = TraceReader::new(&bytes[..]).unwrap();
+            assert_eq!(r.version(), 3);
+            let mut got = Vec::new();
+            while let Some(x) = r.next_record().unwrap() {
+                got.push(x);
+            }
+            assert_eq!(r.compact_frames(), 2);
+            assert_eq!(&got[..recs.len()], &recs[..]);
+        }
+        let v3 = write_bytes(Compression::None, &recs).len();
+        let mut w = TraceWriter::with_version(
+            Cursor::new(Vec::new()),
+            &sample_header(Compression::None),
+            2,
+        )
+        .unwrap();
+        for r in &recs {
+            w.record(r).unwrap();
+        }
+        let v2 = w.finish().unwrap().into_inner();
+        assert!(v3 * 2 < v2.len(), "{v3} vs {}", v2.len());
+        let (_, got) = read_all(&v2).unwrap();
+        match &got[3] {
+            Record::Ingest { frame, .. } => {
+                assert!(frame.depth.is_none());
+                assert_eq!(frame.rest, compact_frame().rest);
+            }
+            r => panic!("{r:?}"),
+        }
+    }
+
+    /// Damaged compact frames: a flipped byte, a cut, a forged digest, a wrong size, an
+    /// unknown reconstruction; each is an error naming the record and its file byte.
+    #[test]
+    fn damaged_compact_frames_are_located_errors() {
+        let recs = compact_records();
+        let good = write_bytes(Compression::None, &recs);
+        let hl = TraceReader::new(&good[..]).unwrap().header_len() as usize;
+        // The ingest record is record 3, after the two steps and the first ingest of
+        // `sample_records`.
+        let at: usize = {
+            let mut r = TraceBody::new(&good[hl..], 3);
+            for _ in 0..3 {
+                r.skip_record().unwrap();
+            }
+            hl + r.at
+        };
+        let here = format!("record 3 at body byte {} (file byte {at})", at - hl);
+        // The record's fields: kind, t, encoding, common fields (80), counts (8), image.
+        let image = at + 1 + 8 + 1 + 80 + 8;
+        let err = |b: &[u8]| read_all(b).unwrap_err().to_string();
+        // A flipped byte in the digest, in the pixels, in the validity bits.
+        let mut mismatches = 0;
+        for off in [image + 1, image + FIXED_LEN + 60, image + FIXED_LEN + 3] {
+            let mut v = good.clone();
+            v[off] ^= 0x04;
+            let e = err(&v);
+            assert!(e.starts_with(&here), "{off}: {e}");
+            mismatches += usize::from(e.contains("reconstruction does not match"));
+        }
+        assert!(mismatches >= 2);
+        // The image's size forged: the record no longer parses where it should.
+        let mut v = good.clone();
+        v[image + 9..image + 13].copy_from_slice(&[0, 0, 16, 0]);
+        assert!(err(&v).starts_with(&here), "{}", err(&v));
+        let mut v = good.clone();
+        v[image] = 7;
+        let e = err(&v);
+        assert!(
+            e.starts_with(&here) && e.contains("unknown reconstruction 7"),
+            "{e}"
+        );
+        let mut v = good.clone();
+        v[at + 9] = 5;
+        assert!(err(&v).contains("frame encoding 5"), "{}", err(&v));
+        // Cut inside the image.
+        let e = err(&good[..image + FIXED_LEN + 10]);
+        assert!(e.starts_with(&here) && e.contains("truncated"), "{e}");
+        // A chunked body: the chunk's CRC names the chunk and the record.
+        let chunked = write_bytes(Compression::Chunked(6), &recs);
+        let mut v = chunked.clone();
+        let n = v.len();
+        v[n - 30] ^= 1;
+        let e = err(&v);
+        assert!(
+            e.contains("chunk at file byte") && e.starts_with("record "),
+            "{e}"
+        );
+    }
+
     /// Seeded byte mutations of whole traces (flips, overwrites, forged lengths, cuts,
     /// duplicated and deleted spans), compressed and not: never a panic, always records or a
     /// named error.
@@ -1651,6 +1944,13 @@ mod tests {
             Compression::Chunked(6),
         ] {
             let mut recs = sample_records();
+            if !matches!(c, Compression::Zlib(_)) {
+                recs.push(Record::Ingest {
+                    t: 0.5,
+                    frame: compact_frame(),
+                    outputs: vec![],
+                });
+            }
             if matches!(c, Compression::Chunked(_)) {
                 recs.push(Record::Adopt {
                     t: 0.07,

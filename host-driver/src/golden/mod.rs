@@ -53,7 +53,7 @@
 //!
 //! # File format, version 2
 //!
-//! What this build writes; everything of version 1 holds, with these additions:
+//! (Read by this build; written with `precut record --format 2`.) Everything of version 1 holds, with these additions:
 //!
 //! - Header: version 2; body compression 2, **chunked**: the body is a sequence of chunks, each
 //!   `[raw length u32 (1 … CHUNK_CAP)][packed length u32][CRC-32 (IEEE) of the raw bytes u32]`
@@ -68,6 +68,26 @@
 //!   (`u64`, equal to the cycle count) and the reason (`u8` length ≤ 255, UTF-8): the recording
 //!   ended before the run did (writer behind, frame lost, disk full).
 
+//!
+//! # File format, version 3
+//!
+//! What this build writes; everything of version 2 holds, with one addition: every frame (in
+//! `F` and `P` records) starts with an **encoding byte**, 0 or 1, before its common fields
+//! (capture time, p_c, p_g, stem range, drop counters, n_S and n_W − n_S, as in version 1).
+//!
+//! - 0, points: the byte planes of version 1 follow.
+//! - 1, **compact**: the decimated depth image that the host built the points from, with its
+//!   intrinsics, the believed camera pose, the stem labels and a digest of the points
+//!   ([`compact`] has the layout). The reader rebuilds the points with the host's own
+//!   reconstruction (`sim::camera::deproject_image`) and checks the counts, drop counters and
+//!   digest against the recorded ones: a frame whose reconstruction does not match is an error
+//!   naming the record and its byte offset.
+//!
+//! The recorder stores a frame compactly only after rebuilding it from the image and finding
+//! it equal to the frame the core was handed, bit for bit; otherwise, and wherever the host has
+//! no depth image (the real-time loop's frames, recordings, RealSense), as points.
+
+pub mod compact;
 pub mod fields;
 pub mod format;
 pub mod record;

@@ -9,11 +9,12 @@ use precut_core::cloud::Frame;
 use precut_core::config::Config;
 use precut_core::controller::IngestReport;
 
+use super::compact::DepthFrame;
 use super::fields::{self, Flat};
 use super::format::{Compression, FrameView, Header, TraceWriter};
 use crate::report::summary::Summary;
 use crate::sim::core_brain::{measurements, CoreBrain};
-use crate::sim::runner::{self, Brain, BrainStep, Explained, Meas, Options, Outcome};
+use crate::sim::runner::{self, Brain, BrainStep, DepthSource, Explained, Meas, Options, Outcome};
 use crate::sim::scene::Scene;
 
 /// Called right around every core call (`ingest_frame`, `step`) and nothing else: e.g. to arm
@@ -106,10 +107,15 @@ struct Recorder<'p, P: Probe> {
     err: Option<std::io::Error>,
     /// Frames from which the core estimated a stem model.
     stem_frames: u64,
+    /// The frame a depth image is rebuilt into to check it before it is stored compactly.
+    scratch: Box<Frame>,
+    /// Frames stored as their depth image (version 3), and as their points.
+    compact_frames: u64,
 }
 
-impl<P: Probe> Brain for Recorder<'_, P> {
-    fn ingest(&mut self, frame: &Frame, t: f64) {
+impl<P: Probe> Recorder<'_, P> {
+    /// One frame handed to the core; stored as `depth` when given (checked by the caller).
+    fn ingest_as(&mut self, frame: &Frame, t: f64, depth: Option<&DepthFrame>) {
         if matches!(self.inject, Some((Inject::FrameTimeout, at)) if t >= at) {
             return;
         }
@@ -122,10 +128,32 @@ impl<P: Probe> Brain for Recorder<'_, P> {
         }
         self.flat.clear();
         fields::ingest(&mut self.flat, &report);
+        let view = match depth {
+            Some(d) => FrameView::compact(frame, d),
+            None => FrameView::of(frame),
+        };
         if self.err.is_none() {
-            if let Err(e) = self.w.ingest(t, &FrameView::of(frame), &self.flat.values) {
+            if let Err(e) = self.w.ingest(t, &view, &self.flat.values) {
                 self.err = Some(e);
             }
+        }
+    }
+}
+
+impl<P: Probe> Brain for Recorder<'_, P> {
+    fn ingest(&mut self, frame: &Frame, t: f64) {
+        self.ingest_as(frame, t, None);
+    }
+
+    /// The frame is stored as its depth image when rebuilding it from that gives the frame
+    /// bit for bit (checked here, for every frame), else as its points.
+    fn ingest_from(&mut self, frame: &Frame, t: f64, src: &DepthSource<'_>) {
+        let d = DepthFrame::of(src);
+        if d.reproduces(frame, &mut self.scratch) {
+            self.compact_frames += 1;
+            self.ingest_as(frame, t, Some(&d));
+        } else {
+            self.ingest_as(frame, t, None);
         }
     }
 
@@ -221,6 +249,8 @@ pub struct Recorded {
     pub cycles: u64,
     /// Frames from which the core estimated a stem model (the stem was visible).
     pub stem_frames: u64,
+    /// Frames stored as their depth image (the rest as their points; version 3 only).
+    pub compact_frames: u64,
     /// Size of the file [bytes].
     pub bytes: u64,
     /// The simulator's summary of the run.
@@ -276,7 +306,7 @@ pub fn record<P: Probe>(
     let result = (|| -> Result<Recorded> {
         let w = TraceWriter::with_version(file, &header, opts.version)
             .with_context(|| format!("cannot write {}", tmp.display()))?;
-        let (w, outcome, err, stem_frames) = std::thread::scope(|s| {
+        let (w, outcome, err, (stem_frames, compact_frames)) = std::thread::scope(|s| {
             std::thread::Builder::new()
                 .name("precut-record".into())
                 .stack_size(RECORD_STACK)
@@ -298,6 +328,8 @@ pub fn record<P: Probe>(
                         flat: Flat::new(),
                         err: None,
                         stem_frames: 0,
+                        scratch: Box::new(Frame::new()),
+                        compact_frames: 0,
                     };
                     let outcome = runner::run(
                         scene,
@@ -314,7 +346,12 @@ pub fn record<P: Probe>(
                             ..Options::default()
                         },
                     )?;
-                    Ok((rec.w, outcome, rec.err, rec.stem_frames))
+                    let compact = if opts.version >= 3 {
+                        rec.compact_frames
+                    } else {
+                        0
+                    };
+                    Ok((rec.w, outcome, rec.err, (rec.stem_frames, compact)))
                 })
                 .context("cannot start the recording thread")?
                 .join()
@@ -337,6 +374,7 @@ pub fn record<P: Probe>(
             frames,
             cycles,
             stem_frames,
+            compact_frames,
             bytes,
             summary: outcome.summary.clone(),
             outcome,

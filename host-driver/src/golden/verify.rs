@@ -45,6 +45,8 @@ pub struct Verified {
     /// Frames and cycles replayed (up to the mismatch, if any).
     pub frames: u64,
     pub cycles: u64,
+    /// Frames stored as their depth image and rebuilt from it (version 3).
+    pub compact_frames: u64,
     /// The controller's phases in the replayed cycles, in the order first seen.
     pub phases_seen: Vec<&'static str>,
     /// The faults the controller latched in the replayed cycles, in the order first seen.
@@ -105,6 +107,7 @@ fn replay<R: Read>(r: R) -> Result<Verified, TraceError> {
         records: 0,
         frames: 0,
         cycles: 0,
+        compact_frames: 0,
         phases_seen: Vec::new(),
         faults_seen: Vec::new(),
         truncated: None,
@@ -112,6 +115,7 @@ fn replay<R: Read>(r: R) -> Result<Verified, TraceError> {
         mismatch: None,
     };
     while let Some(rec) = reader.next_record()? {
+        out.compact_frames = reader.compact_frames();
         let index = out.records;
         let (t, outputs, report) = match rec {
             Record::Ingest {
@@ -297,6 +301,7 @@ mod tests {
             },
             stem: vec![Vec3::new(0.2, 0.2, 0.3), Vec3::new(0.3, 0.2, 0.3)],
             rest: vec![Vec3::new(9.0, 9.0, 9.0)],
+            depth: None,
         };
         let mut f = Box::new(Frame::new());
         rebuild(&fi, &mut f).unwrap();

@@ -650,7 +650,11 @@ fn camera_thread(
                     .prepare(&side.frame, view.p_c_last, side.out.slot());
                 // Queued before it can be adopted, so the writer has it by then.
                 if let Some(r) = &mut side.record {
-                    r.push(&side.frame, view.p_c_last);
+                    r.push(
+                        &side.frame,
+                        view.p_c_last,
+                        side.source.depth_source().as_ref(),
+                    );
                 }
                 side.out.publish();
             }

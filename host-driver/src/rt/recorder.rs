@@ -35,8 +35,11 @@ use precut_core::controller::{Command, IngestReport, Measurements};
 use precut_core::Vec3;
 use serde::Serialize;
 
+use crate::golden::compact::DepthFrame;
 use crate::golden::fields::{self, Flat};
-use crate::golden::format::{Compression, FrameIn, Header, TraceWriter, Truncation};
+use crate::golden::format::{Compression, FrameIn, FrameView, Header, TraceWriter, Truncation};
+use crate::sim::camera::DepthIntrinsics;
+use crate::sim::runner::DepthSource;
 
 // ------------------------------------------------------------------------------ the queue
 
@@ -261,6 +264,10 @@ pub enum CycleItem {
 pub struct FrameItem {
     pub frame: FrameIn,
     pub centre: Option<Vec3>,
+    /// The depth image the frame was built from, when the source has one (`image_valid`);
+    /// its buffers are kept between uses.
+    pub image: DepthFrame,
+    pub image_valid: bool,
 }
 
 impl FrameItem {
@@ -275,12 +282,33 @@ impl FrameItem {
                 dropped: Dropped::default(),
                 stem: Vec::new(),
                 rest: Vec::new(),
+                depth: None,
             },
             centre: None,
+            image: DepthFrame {
+                intrinsics: DepthIntrinsics {
+                    fx: 0.0,
+                    fy: 0.0,
+                    cx: 0.0,
+                    cy: 0.0,
+                    decimation: 1,
+                },
+                width: 0,
+                height: 0,
+                translation: [0.0; 3],
+                rotation: [0.0; 4],
+                depth: Vec::new(),
+                stem: Vec::new(),
+            },
+            image_valid: false,
         }
     }
 
-    fn fill(&mut self, f: &Frame, centre: Option<Vec3>) {
+    fn fill(&mut self, f: &Frame, centre: Option<Vec3>, depth: Option<&DepthSource<'_>>) {
+        self.image_valid = depth.is_some();
+        if let Some(src) = depth {
+            self.image.copy_from(src);
+        }
         let fi = &mut self.frame;
         fi.t_capture = f.t_capture();
         fi.p_c = f.p_c();
@@ -353,8 +381,8 @@ pub struct FrameTx {
 impl FrameTx {
     /// Queues a copy of `f`; a full queue drops it (the writer then finds it missing only if
     /// the controller adopts it, and ends the recording there).
-    pub fn push(&mut self, f: &Frame, centre: Option<Vec3>) {
-        let _ = self.tx.try_push(|slot| slot.fill(f, centre));
+    pub fn push(&mut self, f: &Frame, centre: Option<Vec3>, depth: Option<&DepthSource<'_>>) {
+        let _ = self.tx.try_push(|slot| slot.fill(f, centre, depth));
     }
 }
 
@@ -470,6 +498,8 @@ fn writer_thread(
     out: PathBuf,
 ) -> anyhow::Result<RecordReport> {
     let mut flat = Flat::new();
+    // The frame a depth image is rebuilt into before it is stored compactly.
+    let mut scratch = Box::new(Frame::new());
     let mut window: std::collections::VecDeque<FrameItem> =
         std::collections::VecDeque::with_capacity(FRAME_WINDOW + 1);
     let mut spares: Vec<FrameItem> = Vec::new();
@@ -511,7 +541,20 @@ fn writer_thread(
                         Some(f) if f.frame.t_capture.to_bits() == t_capture.to_bits() => {
                             flat.clear();
                             fields::ingest(&mut flat, &report);
-                            w.adopt(t, f.centre, &f.frame.view(), &flat.values)
+                            // Stored as its depth image when rebuilding from it gives the
+                            // frame bit for bit (checked here, on the writer thread).
+                            let view = f.frame.view();
+                            let view = if f.image_valid
+                                && f.image.reproduces_points(&view, &mut scratch)
+                            {
+                                FrameView {
+                                    depth: Some(&f.image),
+                                    ..view
+                                }
+                            } else {
+                                view
+                            };
+                            w.adopt(t, f.centre, &view, &flat.values)
                         }
                         _ => {
                             state.cut(w.counts().1, CutReason::FrameQueueFull);

@@ -27,9 +27,11 @@ use precut_core::kinematics::ArmKinematics;
 use precut_core::Vec3;
 
 use super::source::{ArmView, FrameSource};
-use crate::sim::camera::{DepthCamera, Geometry};
+use nalgebra::Isometry3;
+
+use crate::sim::camera::{DepthCamera, DepthImage, Geometry};
 use crate::sim::crop::{Crop, WindField};
-use crate::sim::runner::solids;
+use crate::sim::runner::{solids, DepthSource};
 use crate::sim::scene::Scene;
 
 /// Stem range of a frame [m]: the simulator's (`sim::runner`), so both see the same stem.
@@ -51,6 +53,8 @@ pub struct SimSource {
     pub frames_skipped: u64,
     /// Frames captured.
     pub frames: u64,
+    /// The image and believed camera pose of the frame rendered last (for a recorder).
+    last: Option<(DepthImage, Isometry3<f64>)>,
 }
 
 impl SimSource {
@@ -69,6 +73,7 @@ impl SimSource {
             torn: None,
             frames_skipped: 0,
             frames: 0,
+            last: None,
             scene,
         }
     }
@@ -105,9 +110,12 @@ impl SimSource {
             .begin(t, pose_c.translation.vector, p_g, STEM_RANGE)
             .is_err()
         {
+            self.last = None;
             return 0;
         }
-        self.camera.deproject_into(&img, &pose_c, frame)
+        let refused = self.camera.deproject_into(&img, &pose_c, frame);
+        self.last = Some((img, pose_c));
+        refused
     }
 }
 
@@ -123,6 +131,14 @@ impl FrameSource for SimSource {
     fn start(&mut self, _q_c0: &[f64; 6], _q_g0: &[f64; 6]) -> anyhow::Result<Option<Vec3>> {
         let p = self.scene.p_r0;
         Ok(Some(Vec3::new(p[0], p[1], p[2])))
+    }
+
+    fn depth_source(&self) -> Option<DepthSource<'_>> {
+        self.last.as_ref().map(|(image, pose_c)| DepthSource {
+            image,
+            intrinsics: self.camera.intrinsics(),
+            pose_c,
+        })
     }
 
     fn wait_until_due(&mut self, now: &dyn Fn() -> f64) {

@@ -48,6 +48,14 @@ pub trait FrameSource: Send {
         now: &dyn Fn() -> f64,
     ) -> anyhow::Result<bool>;
 
+    /// What the frame that [`FrameSource::next_frame`] filled last was built from (the
+    /// simulated camera's depth image, intrinsics and pose), for a recorder to store it
+    /// compactly. Default: `None`, the source has no depth image (its frame is stored as
+    /// points).
+    fn depth_source(&self) -> Option<crate::sim::runner::DepthSource<'_>> {
+        None
+    }
+
     /// The source's own statistics for the run's `--stats` (e.g. the live camera's clock
     /// mapping). Default: none.
     fn stats(&self) -> Option<serde_json::Value> {

@@ -669,40 +669,79 @@ impl DepthCamera {
 
     /// Deprojects the valid pixels of `img` and pushes them, in the world frame given by the
     /// believed camera pose `pose_c_meas`, into `frame` (after `frame.begin`). Returns the
-    /// number of points refused by the frame's bounds.
+    /// number of points refused by the frame's bounds. ([`deproject_image`] with this camera's
+    /// intrinsics.)
     pub fn deproject_into(
         &self,
         img: &DepthImage,
         pose_c_meas: &Isometry3<f64>,
         frame: &mut Frame,
     ) -> u32 {
-        let d = self.model.decimation as f64;
-        let cam = &self.model;
-        let mut refused = 0u32;
-        for v in 0..img.real_height {
-            for u in 0..img.real_width {
-                let i = v * img.width + u;
-                let z = img.depth[i] as f64;
-                if z <= 0.0 || is_flying(img, u, v) {
-                    continue;
-                }
-                let x = u as f64 * d + 0.5 * (d - 1.0);
-                let y = v as f64 * d + 0.5 * (d - 1.0);
-                let p_c = Vec3::new((x - cam.cx) / cam.fx * z, (y - cam.cy) / cam.fy * z, z);
-                let p_w = pose_c_meas.transform_point(&p_c.into()).coords;
-                if let Err(e) = frame.push(p_w, img.stem[i]) {
-                    if matches!(
-                        e.why,
-                        precut_core::cloud::PushError::FrameFull
-                            | precut_core::cloud::PushError::StemFull
-                    ) {
-                        refused += 1;
-                    }
+        deproject_image(&self.intrinsics(), img, pose_c_meas, frame)
+    }
+
+    /// What [`deproject_image`] needs of this camera.
+    pub fn intrinsics(&self) -> DepthIntrinsics {
+        DepthIntrinsics {
+            fx: self.model.fx,
+            fy: self.model.fy,
+            cx: self.model.cx,
+            cy: self.model.cy,
+            decimation: self.model.decimation,
+        }
+    }
+}
+
+/// The intrinsics of the full-resolution image that a decimated [`DepthImage`] is deprojected
+/// with (the simulated camera's model; a compact golden-trace frame stores them).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DepthIntrinsics {
+    /// Focal lengths and principal point at full resolution [px].
+    pub fx: f64,
+    pub fy: f64,
+    pub cx: f64,
+    pub cy: f64,
+    /// Decimation factor of the image.
+    pub decimation: u32,
+}
+
+/// The host's reconstruction of a frame from its decimated depth image: every valid pixel that
+/// is not a flying pixel ([`is_flying`]), in row order, deprojected through the centre of its
+/// decimation block and transformed to the world by the believed camera pose `pose_c_meas`, is
+/// pushed into `frame` (after `frame.begin`) with its stem flag. Returns the number of points
+/// refused by the frame's bounds. Deterministic: the same image, intrinsics and pose give the
+/// same frame, bit for bit (the golden traces' compact frames rely on it).
+pub fn deproject_image(
+    k: &DepthIntrinsics,
+    img: &DepthImage,
+    pose_c_meas: &Isometry3<f64>,
+    frame: &mut Frame,
+) -> u32 {
+    let d = k.decimation as f64;
+    let mut refused = 0u32;
+    for v in 0..img.real_height {
+        for u in 0..img.real_width {
+            let i = v * img.width + u;
+            let z = img.depth[i] as f64;
+            if z <= 0.0 || is_flying(img, u, v) {
+                continue;
+            }
+            let x = u as f64 * d + 0.5 * (d - 1.0);
+            let y = v as f64 * d + 0.5 * (d - 1.0);
+            let p_c = Vec3::new((x - k.cx) / k.fx * z, (y - k.cy) / k.fy * z, z);
+            let p_w = pose_c_meas.transform_point(&p_c.into()).coords;
+            if let Err(e) = frame.push(p_w, img.stem[i]) {
+                if matches!(
+                    e.why,
+                    precut_core::cloud::PushError::FrameFull
+                        | precut_core::cloud::PushError::StemFull
+                ) {
+                    refused += 1;
                 }
             }
         }
-        refused
     }
+    refused
 }
 
 #[cfg(test)]

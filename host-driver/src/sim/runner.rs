@@ -106,12 +106,28 @@ pub struct Explained {
 pub trait Brain {
     /// A camera frame arrives at time `t` [s].
     fn ingest(&mut self, frame: &Frame, t: f64);
+    /// The same, with what the host built the frame from (a recorder may store that instead
+    /// of the points). The default forgets `src`.
+    fn ingest_from(&mut self, frame: &Frame, t: f64, src: &DepthSource<'_>) {
+        let _ = src;
+        self.ingest(frame, t);
+    }
     /// One control cycle at time `t` [s].
     fn step(&mut self, m: &Meas, t: f64) -> BrainStep;
     /// The §III-A processing of `frame` for Fig. 2 (optional).
     fn explain(&mut self, _frame: &Frame) -> Option<Explained> {
         None
     }
+}
+
+/// What the host built a delivered frame from: the decimated depth image, the camera's
+/// intrinsics and the believed camera pose it was deprojected with
+/// ([`crate::sim::camera::deproject_image`]).
+#[derive(Clone, Copy, Debug)]
+pub struct DepthSource<'a> {
+    pub image: &'a DepthImage,
+    pub intrinsics: crate::sim::camera::DepthIntrinsics,
+    pub pose_c: &'a Isometry3<f64>,
 }
 
 /// How to run.
@@ -248,6 +264,8 @@ struct InFlight {
     deliver_cycle: u64,
     frame: Box<Frame>,
     pose_meas: Isometry3<f64>,
+    /// The image the frame was deprojected from (handed to [`Brain::ingest_from`]).
+    image: DepthImage,
 }
 
 /// A frame captured but still being rendered: the image of frame k depends only on the world
@@ -308,11 +326,12 @@ impl Rendering {
             log.views
                 .push(("(a) start, t = 0.00 s".to_string(), img.clone()));
         }
-        log.last_image = Some(img);
+        log.last_image = Some(img.clone());
         Ok(InFlight {
             deliver_cycle: self.deliver_cycle,
             frame,
             pose_meas: self.pose_meas,
+            image: img,
         })
     }
 }
@@ -592,7 +611,12 @@ pub fn run(
             let Some(f) = in_flight.pop_front() else {
                 break;
             };
-            brain.ingest(&f.frame, t);
+            let src = DepthSource {
+                image: &f.image,
+                intrinsics: camera.intrinsics(),
+                pose_c: &f.pose_meas,
+            };
+            brain.ingest_from(&f.frame, t, &src);
             if let Some(old) = last_delivered.replace(f) {
                 pool.push(old.frame);
             }
