@@ -77,8 +77,15 @@ def run(name, data):
     return {"damage": name, "exit": r.returncode, "verify": json.loads(r.stdout)}
 rows = [run("none", b)]
 rows.append(run("truncated inside the first frame", b[: image + 500]))
-v = bytearray(b); v[image + 102 + 400] ^= 0x08
-rows.append(run("flipped byte in the first frame's pixels", v))
+# The image: its fixed part (102 bytes), the validity bits, the stem bits, the depth planes.
+w, h = struct.unpack_from("<HH", b, image + 9)
+mask = (w * h + 7) // 8
+valid = sum(bin(x).count("1") for x in b[image + 102 : image + 102 + mask])
+planes = image + 102 + mask + (valid + 7) // 8
+v = bytearray(b); v[image + 102 + mask // 2] ^= 0x08
+rows.append(run("flipped byte in the first frame's validity bits", v))
+v = bytearray(b); v[planes + valid + valid // 2] ^= 0x08
+rows.append(run("flipped byte in the first frame's depths", v))
 v = bytearray(b); v[8] = 9
 rows.append(run("version 9", v))
 v = bytearray(b); v[image + 1] ^= 0xFF

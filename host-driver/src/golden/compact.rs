@@ -219,7 +219,9 @@ fn unzigzag(zz: u32) -> u32 {
 /// The predictor of pixel `i` (see the module documentation); `bits` of the pixels before `i`
 /// are final.
 fn predict(bits: &[u32], w: usize, i: usize, prev: u32) -> u32 {
-    let left = (i % w > 0).then(|| bits[i - 1]).filter(|x| *x != 0);
+    let left = (!i.is_multiple_of(w))
+        .then(|| bits[i - 1])
+        .filter(|x| *x != 0);
     let up = (i >= w).then(|| bits[i - w]).filter(|x| *x != 0);
     match (left, up) {
         (Some(a), Some(b)) => ((u64::from(a) + u64::from(b)) / 2) as u32,
@@ -473,6 +475,44 @@ mod tests {
         assert!(decode_all(&v).unwrap_err().contains("pixels"));
         let e = decode_all(&b[..b.len() - 1]).unwrap_err();
         assert!(e.contains("valid pixels"), "{e}");
+    }
+
+    /// Seeded byte mutations of an encoded image (flips, overwrites, forged sizes, cuts,
+    /// duplicated and deleted spans) through parse, decode and rebuild: never a panic.
+    #[test]
+    fn mutated_images_never_panic() {
+        let d = sample();
+        let mut base = Vec::new();
+        d.encode(0, &mut base);
+        let mut rng = crate::camera::testutil::XorShift(0x00c0_ffee_0016);
+        let mut frame = Box::new(Frame::new());
+        let (mut decoded, mut refused) = (0, 0);
+        for _ in 0..20_000 {
+            let mut b = base.clone();
+            crate::camera::testutil::mutate(&mut rng, &mut b);
+            let Some((fixed, rest)) = b.split_first_chunk::<FIXED_LEN>() else {
+                refused += 1;
+                continue;
+            };
+            let got = Fixed::parse(fixed).and_then(|f| {
+                let (mask, rest) = rest.split_at(f.mask_len().min(rest.len()));
+                f.decode(mask, rest)
+            });
+            match got {
+                Ok(img) => {
+                    decoded += 1;
+                    let _ = img.rebuild(0.0, Vec3::zeros(), Vec3::zeros(), 0.7, &mut frame);
+                }
+                Err(e) => {
+                    assert!(!e.is_empty());
+                    refused += 1;
+                }
+            }
+        }
+        assert!(
+            decoded > 1000 && refused > 1000,
+            "{decoded} decoded, {refused} refused"
+        );
     }
 
     /// The reconstruction of a rendered scene reproduces the frame that the simulator built.
