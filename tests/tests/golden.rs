@@ -46,33 +46,44 @@ fn every_golden_trace_verifies() {
     for (stem, _) in FAULTS {
         assert!(names.iter().any(|n| n == stem), "{stem}.trace is missing");
     }
+    // Every trace is checked, and every failing one named, before the test fails.
     let mut total = 0;
+    let mut failed = Vec::new();
     for (f, name) in files.iter().zip(&names) {
         total += std::fs::metadata(f).unwrap().len();
-        let v = verify_file(f).unwrap_or_else(|e| panic!("{}: {e}", f.display()));
-        println!("{}: {v:?}", f.display());
-        assert!(
-            v.ok,
-            "{}: the core's outputs changed: {:?}\n(intended? rerun tools/regen-golden.sh)",
-            f.display(),
-            v.mismatch
-        );
-        assert_eq!(v.truncated, None, "{}", f.display());
-        // Written by this build's recorder: format 3, every frame stored as its depth image.
-        assert_eq!((v.format, v.compact_frames), (3, v.frames), "{name}: {v:?}");
-        match FAULTS.iter().find(|(stem, _)| stem == name) {
-            Some((_, fault)) => {
-                assert!(v.faults_seen.contains(fault), "{name}: {v:?}");
-                assert!(v.phases_seen.contains(&"fault"), "{name}: {v:?}");
-            }
-            None if name == "mockup-vine-whole" => {
-                assert_eq!(v.phases_seen, ["reach", "bimanual", "precut"], "{v:?}");
-                assert!(v.faults_seen.is_empty(), "{v:?}");
-            }
-            None => assert!(v.frames >= 20 && v.cycles >= 500, "{v:?}"),
+        let check = std::panic::catch_unwind(|| check_trace(f, name));
+        if check.is_err() {
+            failed.push(name.clone());
         }
     }
     assert!(total <= 25 << 20, "fixtures/golden/ holds {total} bytes");
+    assert!(failed.is_empty(), "failing golden traces: {failed:?}");
+}
+
+/// What each trace must show (panics with the reason).
+fn check_trace(f: &std::path::Path, name: &str) {
+    let v = verify_file(f).unwrap_or_else(|e| panic!("{}: {e}", f.display()));
+    println!("{}: {v:?}", f.display());
+    assert!(
+        v.ok,
+        "{}: the core's outputs changed: {:?}\n(intended? rerun tools/regen-golden.sh)",
+        f.display(),
+        v.mismatch
+    );
+    assert_eq!(v.truncated, None, "{}", f.display());
+    // Written by this build's recorder: format 3, every frame stored as its depth image.
+    assert_eq!((v.format, v.compact_frames), (3, v.frames), "{name}: {v:?}");
+    match FAULTS.iter().find(|(stem, _)| *stem == name) {
+        Some((_, fault)) => {
+            assert!(v.faults_seen.contains(fault), "{name}: {v:?}");
+            assert!(v.phases_seen.contains(&"fault"), "{name}: {v:?}");
+        }
+        None if name == "mockup-vine-whole" => {
+            assert_eq!(v.phases_seen, ["reach", "bimanual", "precut"], "{v:?}");
+            assert!(v.faults_seen.is_empty(), "{v:?}");
+        }
+        None => assert!(v.frames >= 20 && v.cycles >= 500, "{v:?}"),
+    }
 }
 
 /// A damaged fixture (a flipped byte inside a chunk of compact frames, a cut, a wrong version)
