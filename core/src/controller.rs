@@ -258,10 +258,9 @@ impl Controller {
     /// newer than the previous one is ignored (`Stale`).
     ///
     /// Bounded work: O(n_W) for the perception passes plus the free-space search (see
-    /// [`perception::perceive`]) and the pair index of [`PairIndex::build`] (the grouped cull
-    /// while no more than `PAIR_CAP` pairs qualify, else the best-first search whose work grows
-    /// with the pairs it keeps; its worst case is documented there), all within the capacities
-    /// `FRAME_CAP`, `STEM_CAP` and `PAIR_CAP`.
+    /// [`perception::perceive`]) and, for the pair index, the grouped culling tests and the pair
+    /// sort of [`PairIndex::build`] (≤ n_O (1 + n_S/G₁) + (n_S/G₂) n₁ + n_S n₂ distance tests and
+    /// O(P log P)), all within the capacities `FRAME_CAP`, `STEM_CAP` and the pair capacity.
     pub fn ingest_frame(&mut self, frame: &Frame, t: f64) -> IngestReport {
         if matches!(self.phase, Phase::Fault | Phase::PreCut) {
             return IngestReport::Ignored;

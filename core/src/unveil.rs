@@ -51,8 +51,8 @@ pub const MIN_DIRECTION: f64 = 1e-12;
 pub const SLACK_EPS: f64 = 1e-9;
 
 /// Capacity of the pair list of [`PairIndex`]: the per-cycle bound of `step` (one ω_j,k, one
-/// sqrt and one [`ln_1m`], ≈ 240 instructions with the loop, per evaluated pair: 8,192 terms
-/// ≈ 2.0M instructions; docs/wcet.md). With the tight slack of [`reach_slack`] the
+/// sqrt and a log1p, ≈ 300 instructions with the loop, per evaluated pair: 8,192 terms ≈ 2.5M
+/// instructions, ≈ 0.3 ms on this machine). With the tight slack of [`reach_slack`] the
 /// simulated scenes keep ≈ 2,000 pairs per frame (the lab mock-up capture: 1,956 of 46,346
 /// within the plain distance bound); only `windy-canopy`'s densest frames exceed 8,192, and
 /// its run is non-exact in 189 cycles (17 at 32,768, the first cycles before any frame) and
@@ -61,8 +61,17 @@ pub const SLACK_EPS: f64 = 1e-9;
 /// [`BuildStatus::Truncated`] with the radius it stays exact in.
 pub const PAIR_CAP: usize = 8_192;
 
-/// Pivots per group of the first culling level of the fast path of [`PairIndex::build`]
-/// (pivots sorted along the stem's longest extent): each group culls the frame's obstacles once against its central
+/// Length of the build's candidate buffer: twice [`PAIR_CAP`]. While candidates arrive they are
+/// appended; when the buffer is full it is sorted and cut back to its [`PAIR_CAP`] smallest
+/// (slack, j, k), whose largest becomes the threshold below which a later candidate must lie to
+/// be appended at all. Each cut discards at least [`PAIR_CAP`] entries for O(PAIR_BUF) work, so
+/// the selection costs O(1) amortised per candidate (a bounded max-heap cost O(log PAIR_CAP)
+/// per accepted candidate and was half of the build time). Only the first [`PAIR_CAP`] are kept
+/// after a build; the other half costs 128 KB.
+pub const PAIR_BUF: usize = 2 * PAIR_CAP;
+
+/// Pivots per group of the first culling level of [`PairIndex::build`] (pivots sorted along the
+/// stem's longest extent): each group culls the frame's candidates once against its central
 /// segment p_c → c_g with radius R + ρ_g, ρ_g = max ‖p_s − c_g‖ (a point p_c + λ(p_s − p_c) of a
 /// pivot's segment is within λ‖p_s − c_g‖ ≤ ρ_g of the central segment's point at λ). 64 pivots
 /// of a lab stem (≈ 190 over 7 cm) span ≈ 2.5 cm: a tube hardly wider than R.
@@ -72,9 +81,19 @@ pub const GROUP_1: usize = 64;
 /// span a few mm, so each pivot's exact test sees ≈ (1 + ρ/R)² times the pairs it keeps.
 pub const GROUP_2: usize = 8;
 
+/// Slack buckets of the final sort of the kept pairs (a monotone bucketing of [−(d_a + d_o),
+/// margin], then each bucket sorted by the total order): 4,096 buckets leave ≈ 10 pairs per
+/// bucket in a full 32,768-pair list, so the sort is O(P + buckets) in practice and
+/// O(P log P) at worst (a bucket of more than [`INSERTION_MAX`] pairs is heap-sorted).
+pub const SORT_BUCKETS: usize = 4096;
+
+/// Largest bucket sorted by insertion (O(b²) moves); larger ones are heap-sorted.
+const INSERTION_MAX: usize = 24;
+
 const _: () = assert!(
-    GROUP_2 >= 1 && GROUP_1 / GROUP_2 * GROUP_2 == GROUP_1 && STEM_CAP <= u32::MAX as usize
+    GROUP_2 >= 1 && GROUP_1 / GROUP_2 * GROUP_2 == GROUP_1 && STEM_CAP <= u16::MAX as usize
 );
+
 const _: () = assert!(PAIR_CAP > 0 && PAIR_CAP <= u32::MAX as usize);
 const _: () = assert!(FRAME_CAP < u32::MAX as usize);
 
@@ -198,51 +217,6 @@ pub fn barrier_gain(r_hat: f64, d_a: f64, floor: f64) -> f64 {
     2.0 * (d_a - r) / den * ln
 }
 
-/// ln(1 − x²) for x² ∈ [0, 1), what eq. (9)'s gain needs per pair (x = (d_a − r̂)/d_a with
-/// r̂ clamped to [floor, d_a), so 1 − x² ∈ [floor/d_a, 1]): the per-cycle replacement of
-/// `libm::log1p(−x²)`, ≈ 40 instructions, branch-light and inlined.
-///
-/// With u = 1 − x² rounded: ln(1 − x²) = ln(u) · (−x²)/(u − 1) (the classic log1p correction,
-/// which keeps the relative accuracy for tiny x², where u − 1 loses digits); u = 1 gives −x².
-/// ln(u) = e ln 2 + ln m with u = 2^e m, m ∈ [√½, √2), and ln m = 2 atanh(s),
-/// s = (m − 1)/(m + 1), |s| ≤ 0.1716, by its Taylor series to s¹⁹ (remainder
-/// ≤ 2 s²¹/(21 (1 − s²)) < 1e-17). Only +, −, ×, ÷ and bit operations: correctly rounded on
-/// every IEEE-754 binary64 target, so the result is the same bits everywhere. Error against
-/// `libm::log1p(−x²)`: ≤ [`LN_1M_REL_ERR`] relative, tested over the barrier's range.
-/// For x² ≥ 1 or NaN the result is not finite or not meaningful; callers never pass those.
-/// Bounded work: O(1).
-#[inline]
-pub fn ln_1m(x2: f64) -> f64 {
-    let u = 1.0 - x2;
-    if !(u < 1.0) {
-        return -x2;
-    }
-    let bits = u.to_bits();
-    let mut e = ((bits >> 52) & 0x7ff) as i64 - 1023;
-    let mut m = f64::from_bits((bits & 0x000f_ffff_ffff_ffff) | 0x3ff0_0000_0000_0000);
-    if m > core::f64::consts::SQRT_2 {
-        m *= 0.5;
-        e += 1;
-    }
-    let s = (m - 1.0) / (m + 1.0);
-    let z = s * s;
-    // 2 atanh(s) = 2 (s + s³/3 + … + s¹⁹/19), Horner in z.
-    let p = 2.0
-        + z * (2.0 / 3.0
-            + z * (2.0 / 5.0
-                + z * (2.0 / 7.0
-                    + z * (2.0 / 9.0
-                        + z * (2.0 / 11.0
-                            + z * (2.0 / 13.0
-                                + z * (2.0 / 15.0 + z * (2.0 / 17.0 + z * (2.0 / 19.0)))))))));
-    let ln_u = e as f64 * core::f64::consts::LN_2 + s * p;
-    ln_u * (-x2 / (u - 1.0))
-}
-
-/// Relative error bound of [`ln_1m`] against `libm::log1p(−x²)` over x ∈ [0, 1 − 1e-4]
-/// (tested on a dense grid and random samples).
-pub const LN_1M_REL_ERR: f64 = 1e-15;
-
 /// A unit vector ⟂ `a`, chosen deterministically (cross with the axis of a's smallest
 /// component); (1, 0, 0) when a = 0. Used as the push direction when p̂ = p_o.
 pub fn fallback_normal(a: Vec3) -> Vec3 {
@@ -358,7 +332,7 @@ impl Ray {
 /// fallback direction), with the scalar factors of eqs. (9)–(10) folded into one:
 /// ω = (p̂ − p_s) × (p̂ − p_o) · s / (‖p̂ − p_o‖ ‖p̂ − p_s‖²), s the gain of [`barrier_gain`]
 /// (equal to `omega_jk`'s form up to rounding, tested). What every cycle evaluates per kept
-/// pair. Bounded work: O(1), one sqrt, one [`ln_1m`], three divisions.
+/// pair. Bounded work: O(1), one sqrt, one log1p, three divisions.
 #[inline]
 fn pair_omega(p_c: Vec3, ray: &Ray, p_o: Vec3, p: &UnveilParams) -> Option<Vec3> {
     let p_co = p_o - p_c;
@@ -385,7 +359,7 @@ fn pair_omega(p_c: Vec3, ray: &Ray, p_o: Vec3, p: &UnveilParams) -> Option<Vec3>
     let r = r_hat.max(p.barrier_floor);
     let x = (p.d_a - r) / p.d_a;
     let den = r * (2.0 * p.d_a - r);
-    let num = -2.0 * (p.d_a - r) * ln_1m(x * x);
+    let num = -2.0 * (p.d_a - r) * libm::log1p(-x * x);
     // Eqs. (9)–(10): ω = arm × u / ‖arm‖², u = s (p̂ − p_o)/‖p̂ − p_o‖.
     Some(if dist >= MIN_DIRECTION && dist.is_finite() {
         arm.cross(&d) * (num / (den * dist * n2))
@@ -506,14 +480,6 @@ struct CaptureRay {
 }
 
 impl CaptureRay {
-    const ZERO: CaptureRay = CaptureRay {
-        p_c0: Vec3::new(0.0, 0.0, 0.0),
-        ab: Vec3::new(0.0, 0.0, 0.0),
-        l2: 0.0,
-        l: 0.0,
-        allowance: 0.0,
-    };
-
     #[inline]
     fn new(p_c0: Vec3, p_s: Vec3) -> CaptureRay {
         let ab = p_s - p_c0;
@@ -528,29 +494,11 @@ impl CaptureRay {
         }
     }
 
-    /// Distance [m] from `q` to the segment p_c0 → p_s (the point p_c0 for a zero-length
-    /// ray; NaN for a non-finite pivot, which no bound admits). Bounded work: O(1), one sqrt.
-    #[inline]
-    fn point_bound(&self, q: Vec3) -> f64 {
-        let aq = q - self.p_c0;
-        let t = if self.l2 > 0.0 {
-            aq.dot(&self.ab) / self.l2
-        } else if self.l2 == 0.0 {
-            0.0
-        } else {
-            return f64::NAN;
-        };
-        // `max`/`min` rather than `clamp`: no assertion, and NaN gives 0.
-        #[allow(clippy::manual_clamp)]
-        let t = t.max(0.0).min(1.0);
-        (aq - self.ab * t).norm()
-    }
-
     /// [`reach_slack`] of `p_o`, or any value > `limit` when the plain bound already exceeds
     /// `limit` (the tight bound is ≥ the plain one, so a caller's `> limit` decision is the
     /// same; the build skips the tightening of pairs it would refuse anyway).
     /// Bounded work: O(1), ≤ 3 sqrt.
-    #[inline(always)]
+    #[inline]
     fn slack_below(&self, p_o: Vec3, reach: f64, limit: f64) -> f64 {
         let (ab, l2, l) = (self.ab, self.l2, self.l);
         let aq = p_o - self.p_c0;
@@ -719,14 +667,14 @@ pub struct UnveilEval {
 /// so that step is cheap").
 ///
 /// Built at ingest from the camera position at capture, the stem points (pivots) and every
-/// non-stem point (obstacles): the obstacles culled exactly against the whole stem (the ones
-/// within R + ρ of the stem's central segment, R = d_a + d_o + margin), then the [`PAIR_CAP`]
-/// smallest pairs by (slack, j, k) whose slack ([`reach_slack`]: at least their point–segment
-/// distance − (d_a + d_o)) is ≤ margin, found by a best-first search over box trees of both
-/// point sets (see [`PairIndex::build`]), sorted by slack. Each cycle then sums only the prefix
-/// with slack ≤ ‖p_c(t) − p_c(capture)‖.
+/// non-stem point (obstacles): the pivots sorted along the stem and grouped, the obstacles culled
+/// exactly in three levels (whole stem, groups of [`GROUP_1`], sub-groups of [`GROUP_2`]: the
+/// ones within R + ρ of the level's central segment, R = d_a + d_o + margin), then the pairs
+/// whose slack ([`reach_slack`]: at least their point–segment distance − (d_a + d_o)) is
+/// ≤ margin, sorted by slack. Each cycle then sums only the prefix with slack
+/// ≤ ‖p_c(t) − p_c(capture)‖.
 ///
-/// Memory ≈ 3.3 MB, all inline and owned by the caller: box it once on a host (or put it in a
+/// Memory ≈ 2.1 MB, all inline and owned by the caller: box it once on a host (or put it in a
 /// `static`); never build one on a small stack.
 pub struct PairIndex {
     status: BuildStatus,
@@ -741,30 +689,22 @@ pub struct PairIndex {
     n_s: usize,
     n_o: usize,
     stem: [Vec3; STEM_CAP],
-    /// Each pivot's ray at capture (build only).
-    cap_rays: [CaptureRay; STEM_CAP],
-    /// Indices of the finite pivots (sorted along the stem for the fast path), and the finite
-    /// pivots in Morton order (build only).
-    fin: [u32; STEM_CAP],
-    pperm: [u32; STEM_CAP],
+    /// Pivot indices sorted along the stem (the finite ones; build only).
+    order: [u16; STEM_CAP],
     /// The obstacles that survive the whole-stem cull, in slice order.
     obs: [Vec3; FRAME_CAP],
     /// Original index (in the slice given to `build`) of each kept obstacle.
     obs_orig: [u32; FRAME_CAP],
-    /// The kept obstacles in Morton order, the radix sort's scratch and keys (build only).
-    operm: [u32; FRAME_CAP],
+    /// Candidates (indices into `obs`) of the current pivot group and sub-group (build only).
+    list1: [u32; FRAME_CAP],
     list2: [u32; FRAME_CAP],
-    keys: [u32; FRAME_CAP],
-    /// The box trees of the search and its queue of open node pairs (build only).
-    ptree: select::BoxTree<{ select::NODES_S }>,
-    otree: select::BoxTree<{ select::NODES_O }>,
-    queue: [select::NodePair; select::NODE_QUEUE],
-    /// Node pairs the last build's search visited.
-    visited: u64,
     /// The kept pairs (`..n_pairs`, ≤ [`PAIR_CAP`]) in evaluation order; during a build, the
-    /// max-heap of the smallest.
-    pairs: [Pair; PAIR_CAP],
+    /// candidate buffer (see [`PAIR_BUF`]).
+    pairs: [Pair; PAIR_BUF],
     n_pairs: usize,
+    /// Bucket cursors and ends of the final sort (build only).
+    bucket_next: [u32; SORT_BUCKETS],
+    bucket_end: [u32; SORT_BUCKETS],
     /// Per-cycle scratch of [`PairIndex::v_cu`]: each pivot's ray for the current p_c and its
     /// ω_s_j (eq. 11) summed over the evaluated pairs.
     rays: [Ray; STEM_CAP],
@@ -796,20 +736,15 @@ impl PairIndex {
             n_s: 0,
             n_o: 0,
             stem: [Vec3::new(0.0, 0.0, 0.0); STEM_CAP],
-            cap_rays: [CaptureRay::ZERO; STEM_CAP],
-            fin: [0; STEM_CAP],
-            pperm: [0; STEM_CAP],
+            order: [0; STEM_CAP],
             obs: [Vec3::new(0.0, 0.0, 0.0); FRAME_CAP],
             obs_orig: [0; FRAME_CAP],
-            operm: [0; FRAME_CAP],
+            list1: [0; FRAME_CAP],
             list2: [0; FRAME_CAP],
-            keys: [0; FRAME_CAP],
-            ptree: select::BoxTree::new(),
-            otree: select::BoxTree::new(),
-            queue: [select::NodePair::ZERO; select::NODE_QUEUE],
-            visited: 0,
-            pairs: [Pair::ZERO; PAIR_CAP],
+            pairs: [Pair::ZERO; PAIR_BUF],
             n_pairs: 0,
+            bucket_next: [0; SORT_BUCKETS],
+            bucket_end: [0; SORT_BUCKETS],
             rays: [Ray::ZERO; STEM_CAP],
             omega: [Vec3::new(0.0, 0.0, 0.0); STEM_CAP],
         }
@@ -864,33 +799,18 @@ impl PairIndex {
     /// taken as 0, i.e. exact only at p_c0). The parameters are stored and used by
     /// [`PairIndex::v_cu`].
     ///
-    /// The kept set is exactly the [`PAIR_CAP`] smallest pairs by the total order (slack, j, k)
-    /// among those with slack ≤ margin (+ [`SLACK_EPS`]), the same set and order as an
-    /// enumeration of all n_S · n_O pairs (tested against one, ties included). Two paths: the
-    /// grouped cull ([`GROUP_1`], [`GROUP_2`], every survivor's exact slack) while no more than
-    /// [`PAIR_CAP`] pairs qualify (a lab frame: ≈ 10⁵ tests), abandoned at the
-    /// (PAIR_CAP + 1)-th qualifying pair for the best-first search. The search: both
-    /// point sets in Morton order, an implicit box tree over each (leaves of
-    /// [`select::LEAF_S`] pivots, [`select::LEAF_O`] obstacles), and node pairs visited from the
-    /// smallest lower bound of their slacks up; a node pair is dropped when its bound exceeds
-    /// the keep limit, or, once more than [`PAIR_CAP`] pairs qualified, the largest slack held.
-    ///
-    /// Bounded work, with n_S' ≤ n_S the finite pivots, n_O' ≤ n_O the obstacles left by the
-    /// whole-stem cull, V the node pairs visited and E ≤ V · LEAF_S · LEAF_O the pair slacks
-    /// the search evaluates: O(n_S + n_O) for the copies and the whole-stem cull; the fast
-    /// path's ⌈n_S'/G₁⌉ · n_O' + ⌈n_S'/G₂⌉ · n₁ culling tests and n_S' · n₂ slacks (n₁, n₂ left
-    /// per group and sub-group), cut short at the (PAIR_CAP + 1)-th qualifying pair; then, for
-    /// the search, three radix passes per point set, O(n_S' + n_O') for the trees,
-    /// O(V log [`select::NODE_QUEUE`]) for the queue, E slack tests ([`reach_slack`], O(1))
-    /// with O(log PAIR_CAP) per pair entering the kept heap, and O(PAIR_CAP log PAIR_CAP) for
-    /// the final sort. V and E grow with what is kept: the node pairs visited are those whose
-    /// bound is at most the PAIR_CAP-th smallest slack (or the margin, until more than
-    /// PAIR_CAP qualify), and a bound is within the two nodes' radii of their pairs' slacks.
-    /// Worst case (every bound loose: every pair's slack within a leaf's radius of the
-    /// PAIR_CAP-th smallest), each pair is evaluated at most once: E ≤ n_S' · n_O' and
-    /// V ≤ 8 n_S' n_O' / (LEAF_S · LEAF_O), the order of the enumeration, never more.
-    /// Measured (`precut bench --json`, docs/wcet.md): the adversarial frame (2,048 pivots ×
-    /// 43,392 obstacles) and the lab frames.
+    /// Bounded work, with G₁ = [`GROUP_1`], G₂ = [`GROUP_2`], n_S' ≤ n_S the finite pivots:
+    /// O(n_S log n_S) to sort the pivots along the stem; n_O squared-distance tests against the
+    /// whole stem's central segment (level 0, leaving n_O' obstacles); ⌈n_S'/G₁⌉ · n_O' tests
+    /// (level 1, leaving n₁ per group); ⌈n_S'/G₂⌉ · n₁ tests (level 2, leaving n₂ per
+    /// sub-group); n_S' · n₂ exact slacks ([`reach_slack`], O(1)); each of the C candidates O(1)
+    /// (appended to the [`PAIR_BUF`] buffer, or refused against the threshold), plus at most
+    /// ⌈(C − PAIR_BUF)/PAIR_CAP⌉ + 1 cuts of the buffer, each a sort of ≤ [`PAIR_BUF`] pairs
+    /// (O(PAIR_BUF + SORT_BUCKETS) bucket sort with per-bucket insertion (≤ 24) or heap sort,
+    /// ≤ O(PAIR_BUF log PAIR_BUF)). Worst case (every obstacle near every ray):
+    /// n_O (1 + n_S/G₁ + n_S/G₂ + n_S) tests and O(n_S · n_O) candidates, i.e.
+    /// O(n_S · n_O + (n_S · n_O / PAIR_CAP) · PAIR_BUF log PAIR_BUF); a lab frame tests ≈ 10⁵
+    /// pairs.
     pub fn build(
         &mut self,
         p_c0: Vec3,
@@ -945,24 +865,20 @@ impl PairIndex {
         }
         let reach = self.params.d_a + self.params.d_o;
         let big_r = reach + self.margin + SLACK_EPS;
-        // Copy the pivots and their capture rays; the farthest one bounds the region any ray
-        // can reach. Non-finite pivots give no pair (their distances are NaN) and are left out
-        // of the pivot tree.
+        // Copy the pivots; the farthest one bounds the region any ray can reach. Non-finite
+        // pivots give no pair (their distances are NaN) and are left out of the groups.
         let mut l_max: f64 = 0.0;
+        let mut lo = Vec3::repeat(f64::INFINITY);
+        let mut hi = Vec3::repeat(f64::NEG_INFINITY);
         let mut n_fin = 0usize;
-        for (j, ((dst, ray), &p_s)) in self
-            .stem
-            .iter_mut()
-            .zip(self.cap_rays.iter_mut())
-            .zip(stem)
-            .enumerate()
-        {
+        for (j, (dst, &p_s)) in self.stem.iter_mut().zip(stem).enumerate() {
             *dst = p_s;
-            *ray = CaptureRay::new(p_c0, p_s);
             l_max = l_max.max((p_s - p_c0).norm());
             if p_s.iter().all(|x| x.is_finite()) {
-                if let Some(o) = self.fin.get_mut(n_fin) {
-                    *o = j as u32;
+                lo = lo.inf(&p_s);
+                hi = hi.sup(&p_s);
+                if let Some(o) = self.order.get_mut(n_fin) {
+                    *o = j as u16;
                 }
                 n_fin += 1;
             }
@@ -972,57 +888,31 @@ impl PairIndex {
         if !ball.is_finite() {
             return BuildStatus::BadInput;
         }
-        if stem.is_empty() || n_fin == 0 {
+        if stem.is_empty() {
             self.exact_radius = f64::INFINITY;
             return BuildStatus::Complete;
         }
-        // Rounding allowance of the culling tests and bounds [m]: the exact test decides, the
-        // culls only must never drop a pair it would keep (errors are ≈ 1e-16 × the
-        // coordinates' size).
-        let scale = p_c0.amax() + l_max + big_r;
-        let tol = SLACK_EPS + 1e-12 * scale;
-        // The finite pivots in Morton order (their indices gathered in `tmp` above).
+        // Sort the finite pivots along the longest extent of their box (ties by index), so
+        // that consecutive pivots are neighbours and the groups are compact.
+        let ext = hi - lo;
+        let axis = if ext.x >= ext.y && ext.x >= ext.z {
+            0
+        } else if ext.y >= ext.z {
+            1
+        } else {
+            2
+        };
         {
-            for (i, p) in self.obs.iter_mut().take(n_fin).enumerate() {
-                let j = self.fin.get(i).copied().unwrap_or(0) as usize;
-                *p = self.stem.get(j).copied().unwrap_or_else(Vec3::zeros);
-            }
-            let (pts, keys) = (&self.obs[..n_fin.min(FRAME_CAP)], &mut self.keys);
-            select::morton_order(pts, &mut self.operm, &mut self.list2, keys);
-            for (d, &i) in self.pperm.iter_mut().zip(self.operm.iter()).take(n_fin) {
-                *d = self.fin.get(i as usize).copied().unwrap_or(0);
-            }
-        }
-        self.ptree
-            .build(&self.stem, &self.pperm, n_fin, select::LEAF_S);
-        // The fast path's groups: the finite pivots sorted along the longest extent of their
-        // box (ties by index), so that consecutive pivots are neighbours along the stem.
-        {
-            let mut lo = Vec3::repeat(f64::INFINITY);
-            let mut hi = Vec3::repeat(f64::NEG_INFINITY);
-            for &j in self.fin.iter().take(n_fin) {
-                if let Some(p) = self.stem.get(j as usize) {
-                    lo = lo.inf(p);
-                    hi = hi.sup(p);
-                }
-            }
-            let ext = hi - lo;
-            let axis = if ext.x >= ext.y && ext.x >= ext.z {
-                0
-            } else if ext.y >= ext.z {
-                1
-            } else {
-                2
-            };
             let stem_buf = &self.stem;
-            let key = |j: u32| {
+            let key = |j: u16| {
                 stem_buf.get(j as usize).map_or(0.0, |p| match axis {
                     0 => p.x,
                     1 => p.y,
                     _ => p.z,
                 })
             };
-            if let Some(order) = self.fin.get_mut(..n_fin) {
+            let n = n_fin.min(STEM_CAP);
+            if let Some(order) = self.order.get_mut(..n) {
                 heap_sort_by(order, |a, b| match key(*a).total_cmp(&key(*b)) {
                     core::cmp::Ordering::Less => true,
                     core::cmp::Ordering::Greater => false,
@@ -1030,9 +920,16 @@ impl PairIndex {
                 });
             }
         }
-        // Level 0: every obstacle against the whole stem's ball around its central segment
-        // (exact cull of the ones no ray can reach); the survivors keep their slice order.
-        let (c0, rho0) = self.ptree.ball(1);
+        // Rounding allowance of the culling tests [m]: the exact test decides, the culls only
+        // must never drop a pair it would keep (errors are ≈ 1e-16 × the coordinates' size).
+        let scale = p_c0.amax() + l_max + big_r;
+        let tol = SLACK_EPS + 1e-12 * scale;
+        // Level 0: every obstacle against the whole stem's central segment (exact cull of the
+        // ones no ray can reach); the survivors keep their slice order.
+        let Some((c0, rho0)) = group_centre(&self.stem, &self.order, 0, n_fin) else {
+            self.exact_radius = f64::INFINITY;
+            return BuildStatus::Complete;
+        };
         let seg0 = Seg::new(p_c0, c0, big_r + rho0 + tol);
         let mut n_kept = 0usize;
         for (i, &p_o) in obstacles.iter().enumerate() {
@@ -1051,76 +948,101 @@ impl PairIndex {
             self.exact_radius = f64::INFINITY;
             return BuildStatus::Complete;
         }
-        let n_kept = n_kept.min(FRAME_CAP);
-        let keep_limit = self.margin + SLACK_EPS;
-        // The fast path: grouped culls and every surviving pair's exact slack, while no more
-        // than PAIR_CAP pairs qualify (the lab frames); otherwise the search below.
-        if let Some(len) = culled_pairs(
-            &Culled {
-                p_c0,
-                reach,
-                big_r,
-                tol,
-                keep_limit,
-                stem: &self.stem,
-                rays: &self.cap_rays,
-                order: self.fin.get(..n_fin).unwrap_or(&[]),
-                obs: self.obs.get(..n_kept).unwrap_or(&[]),
-            },
-            &mut self.operm,
-            &mut self.list2,
-            &mut self.pairs,
-        ) {
-            let len = len.min(PAIR_CAP);
-            self.candidates = len as u64;
-            if let Some(v) = self.pairs.get_mut(..len) {
-                heap_sort_by(v, |a, b| a.less(b));
-            }
-            self.n_pairs = len;
-            self.exact_radius = self.margin;
-            return BuildStatus::Complete;
-        }
-        select::morton_order(
-            &self.obs[..n_kept],
-            &mut self.operm,
-            &mut self.list2,
-            &mut self.keys,
-        );
-        self.otree
-            .build(&self.obs, &self.operm, n_kept, select::LEAF_O);
 
-        // The best-first search (see `select`): the PAIR_CAP smallest (slack, j, k) with
-        // slack ≤ margin, in a max-heap.
-        let mut kept = select::Kept {
-            v: &mut self.pairs,
-            len: 0,
-            overflowed: false,
-            candidates: 0,
-            keep_limit,
-        };
-        let search = select::Search {
-            p_c0,
-            reach,
-            reach_tol: reach + tol,
-            rays: &self.cap_rays,
-            obs: &self.obs,
-            pperm: &self.pperm,
-            operm: &self.operm,
-            pt: &self.ptree,
-            ot: &self.otree,
-        };
-        self.visited = search.run(&mut self.queue, &mut kept);
-        let (len, truncated, candidates) =
-            (kept.len.min(PAIR_CAP), kept.overflowed, kept.candidates);
-        self.candidates = candidates;
-        // The max-heap sorted ascending by (slack, j, k).
-        if let Some(v) = self.pairs.get_mut(..len) {
-            heap_sort_by(v, |a, b| a.less(b));
+        // Levels 1 and 2 (pivot groups and sub-groups), then each pivot's exact test.
+        let keep_limit = self.margin + SLACK_EPS;
+        let mut len = 0usize;
+        // Set at the first cut of the candidate buffer: the largest pair kept by it; `limit`
+        // is its slack (or the margin's), what the slacks are first compared with.
+        let mut threshold: Option<Pair> = None;
+        let mut limit = keep_limit;
+        let range = (-reach, self.margin + 2.0 * SLACK_EPS);
+        let mut candidates = 0u64;
+        let obs = &self.obs;
+        let stem_buf = &self.stem;
+        let order = &self.order;
+        let pairs = &mut self.pairs;
+        let mut g1 = 0usize;
+        while g1 < n_fin {
+            let e1 = (g1 + GROUP_1).min(n_fin);
+            let Some((c1, rho1)) = group_centre(stem_buf, order, g1, e1) else {
+                g1 = e1;
+                continue;
+            };
+            let seg1 = Seg::new(p_c0, c1, big_r + rho1 + tol);
+            let n1 = seg1.cull(obs, 0..n_kept as u32, &mut self.list1);
+            let mut g2 = g1;
+            while g2 < e1 {
+                let e2 = (g2 + GROUP_2).min(e1);
+                let Some((c2, rho2)) = group_centre(stem_buf, order, g2, e2) else {
+                    g2 = e2;
+                    continue;
+                };
+                let seg2 = Seg::new(p_c0, c2, big_r + rho2 + tol);
+                let n2 = seg2.cull(obs, self.list1.iter().take(n1).copied(), &mut self.list2);
+                for &j in order.iter().take(e2).skip(g2) {
+                    let Some(&p_s) = stem_buf.get(j as usize) else {
+                        continue;
+                    };
+                    let ray = CaptureRay::new(p_c0, p_s);
+                    for &k in self.list2.iter().take(n2) {
+                        let Some(&p_o) = obs.get(k as usize) else {
+                            continue;
+                        };
+                        let slack = ray.slack_below(p_o, reach, limit);
+                        if !(slack <= keep_limit) {
+                            continue;
+                        }
+                        candidates += 1;
+                        if slack > limit {
+                            // > the threshold's slack: refused without the total order.
+                            continue;
+                        }
+                        let pair = Pair {
+                            slack,
+                            j: j as u32,
+                            k,
+                        };
+                        if threshold.is_some_and(|t| !pair.less(&t)) {
+                            // ≥ the largest of PAIR_CAP smaller pairs already kept.
+                            continue;
+                        }
+                        if len >= PAIR_BUF {
+                            // Cut back to the PAIR_CAP smallest (see PAIR_BUF).
+                            threshold = cut_pairs(pairs, len, range, &mut self.bucket_end);
+                            limit = threshold.map_or(keep_limit, |t| t.slack.min(keep_limit));
+                            len = PAIR_CAP;
+                            if threshold.is_some_and(|t| !pair.less(&t)) {
+                                continue;
+                            }
+                        }
+                        if let Some(x) = pairs.get_mut(len) {
+                            *x = pair;
+                        }
+                        len += 1;
+                    }
+                }
+                g2 = e2;
+            }
+            g1 = e1;
         }
+        self.candidates = candidates;
+        let truncated = candidates > PAIR_CAP as u64;
+        if len > PAIR_CAP {
+            cut_pairs(pairs, len, range, &mut self.bucket_end);
+        }
+        let len = len.min(PAIR_CAP);
+        sort_pairs(
+            pairs,
+            len,
+            range,
+            &mut self.bucket_next,
+            &mut self.bucket_end,
+        );
         // The largest kept slack bounds what truncation may have dropped.
         let max_kept = len
             .checked_sub(1)
-            .and_then(|i| self.pairs.get(i))
+            .and_then(|i| pairs.get(i))
             .map_or(0.0, |p| p.slack);
         self.n_pairs = len;
         if truncated {
@@ -1291,107 +1213,6 @@ impl PairIndex {
     }
 }
 
-/// What the fast path of [`PairIndex::build`] reads.
-struct Culled<'a> {
-    p_c0: Vec3,
-    reach: f64,
-    big_r: f64,
-    tol: f64,
-    keep_limit: f64,
-    stem: &'a [Vec3],
-    rays: &'a [CaptureRay],
-    /// The finite pivots' indices, sorted along the stem.
-    order: &'a [u32],
-    /// The obstacles left by the whole-stem cull.
-    obs: &'a [Vec3],
-}
-
-/// The fast path of [`PairIndex::build`]: pivot groups of [`GROUP_1`] and sub-groups of
-/// [`GROUP_2`] (consecutive along the stem) cull the obstacles against their central segment
-/// (radius R + ρ + tol), then each pivot computes the exact slack of the survivors. Writes the
-/// qualifying pairs (slack ≤ keep limit) to `pairs`, unsorted, and returns their number, or
-/// `None` as soon as more than [`PAIR_CAP`] qualify (the search then takes over).
-///
-/// Bounded work, with n_O' obstacles, n₁ left per group and n₂ per sub-group:
-/// ⌈n_S/G₁⌉ · n_O' + ⌈n_S/G₂⌉ · n₁ squared-distance tests and n_S · n₂ exact slacks, cut short
-/// at the (PAIR_CAP + 1)-th qualifying pair.
-fn culled_pairs(
-    c: &Culled<'_>,
-    list1: &mut [u32],
-    list2: &mut [u32],
-    pairs: &mut [Pair],
-) -> Option<usize> {
-    let n_fin = c.order.len();
-    let n_kept = c.obs.len();
-    let mut len = 0usize;
-    let mut g1 = 0usize;
-    while g1 < n_fin {
-        let e1 = (g1 + GROUP_1).min(n_fin);
-        let Some((c1, rho1)) = group_centre(c.stem, c.order, g1, e1) else {
-            g1 = e1;
-            continue;
-        };
-        let seg1 = Seg::new(c.p_c0, c1, c.big_r + rho1 + c.tol);
-        let n1 = seg1.cull(c.obs, 0..n_kept as u32, list1);
-        let mut g2 = g1;
-        while g2 < e1 {
-            let e2 = (g2 + GROUP_2).min(e1);
-            let Some((c2, rho2)) = group_centre(c.stem, c.order, g2, e2) else {
-                g2 = e2;
-                continue;
-            };
-            let seg2 = Seg::new(c.p_c0, c2, c.big_r + rho2 + c.tol);
-            let n2 = seg2.cull(c.obs, list1.iter().take(n1).copied(), list2);
-            for &j in c.order.iter().take(e2).skip(g2) {
-                let Some(ray) = c.rays.get(j as usize) else {
-                    continue;
-                };
-                for &k in list2.iter().take(n2) {
-                    let Some(&p_o) = c.obs.get(k as usize) else {
-                        continue;
-                    };
-                    let slack = ray.slack_below(p_o, c.reach, c.keep_limit);
-                    if !(slack <= c.keep_limit) {
-                        continue;
-                    }
-                    let Some(x) = pairs.get_mut(len) else {
-                        return None;
-                    };
-                    *x = Pair { slack, j, k };
-                    len += 1;
-                }
-            }
-            g2 = e2;
-        }
-        g1 = e1;
-    }
-    Some(len)
-}
-
-/// Centroid c and radius ρ = max ‖p_s − c‖ [m] of the pivots `order[from..to]`, or None when
-/// the range is empty. Bounded work: O(to − from).
-fn group_centre(stem: &[Vec3], order: &[u32], from: usize, to: usize) -> Option<(Vec3, f64)> {
-    let mut c = Vec3::zeros();
-    let mut n = 0usize;
-    for &j in order.iter().take(to).skip(from) {
-        if let Some(p) = stem.get(j as usize) {
-            c += p;
-            n += 1;
-        }
-    }
-    if n == 0 {
-        return None;
-    }
-    let c = c / n as f64;
-    let mut rho: f64 = 0.0;
-    for &j in order.iter().take(to).skip(from) {
-        if let Some(p) = stem.get(j as usize) {
-            rho = rho.max((p - c).norm());
-        }
-    }
-    Some((c, rho))
-}
-
 /// A segment a → b with a culling radius: [`Seg::near`] is true when a point lies within
 /// `radius` of it (squared distances, no sqrt; NaN points are never near).
 #[derive(Clone, Copy, Debug)]
@@ -1438,6 +1259,30 @@ impl Seg {
         }
         n
     }
+}
+
+/// Centroid c and radius ρ = max ‖p_s − c‖ [m] of the pivots `order[from..to]`, or None when
+/// the range is empty. Bounded work: O(to − from).
+fn group_centre(stem: &[Vec3], order: &[u16], from: usize, to: usize) -> Option<(Vec3, f64)> {
+    let mut c = Vec3::zeros();
+    let mut n = 0usize;
+    for &j in order.iter().take(to).skip(from) {
+        if let Some(p) = stem.get(j as usize) {
+            c += p;
+            n += 1;
+        }
+    }
+    if n == 0 {
+        return None;
+    }
+    let c = c / n as f64;
+    let mut rho: f64 = 0.0;
+    for &j in order.iter().take(to).skip(from) {
+        if let Some(p) = stem.get(j as usize) {
+            rho = rho.max((p - c).norm());
+        }
+    }
+    Some((c, rho))
 }
 
 /// In-place heap sort of `v` ascending by the strict order `less` (no allocation, no panic
@@ -1491,6 +1336,211 @@ fn heap_sort_by<T: Copy>(v: &mut [T], less: impl Fn(&T, &T) -> bool) {
     }
 }
 
+/// The monotone slack → bucket map of [`sort_pairs`] and [`cut_pairs`] over `range`: a pair in a
+/// lower bucket has a strictly smaller slack.
+#[derive(Clone, Copy)]
+struct Buckets {
+    lo: f64,
+    scale: f64,
+}
+
+impl Buckets {
+    fn new(range: (f64, f64)) -> Self {
+        let (lo, hi) = range;
+        let width = hi - lo;
+        let scale = if width > 0.0 && width.is_finite() {
+            SORT_BUCKETS as f64 / width
+        } else {
+            0.0
+        };
+        Buckets { lo, scale }
+    }
+    /// Float → int casts saturate (NaN → 0): always in 0..SORT_BUCKETS.
+    #[inline]
+    fn of(&self, p: &Pair) -> usize {
+        (((p.slack - self.lo) * self.scale) as usize).min(SORT_BUCKETS - 1)
+    }
+}
+
+/// Keeps in `pairs[..PAIR_CAP]` exactly the [`PAIR_CAP`] smallest of `pairs[..len]` by the total
+/// order (slack, j, k), in no particular order except that the largest kept is last, and returns
+/// it (the new threshold; `None` when `len` ≤ [`PAIR_CAP`], nothing cut). A histogram of the
+/// slack buckets finds the bucket b* where the count reaches [`PAIR_CAP`]; the pairs below it
+/// are all kept, those above all dropped, and only b*'s pairs are sorted to take the rest.
+///
+/// Bounded work: three passes over `len` ≤ [`PAIR_BUF`] pairs, O(SORT_BUCKETS), and a sort of
+/// one bucket (insertion ≤ [`INSERTION_MAX`], else heap sort: ≤ O(len log len) when every slack
+/// ties).
+fn cut_pairs(
+    pairs: &mut [Pair; PAIR_BUF],
+    len: usize,
+    range: (f64, f64),
+    count: &mut [u32; SORT_BUCKETS],
+) -> Option<Pair> {
+    let len = len.min(PAIR_BUF);
+    if len <= PAIR_CAP {
+        return None;
+    }
+    let bk = Buckets::new(range);
+    for c in count.iter_mut() {
+        *c = 0;
+    }
+    for p in pairs.iter().take(len) {
+        if let Some(c) = count.get_mut(bk.of(p)) {
+            *c += 1;
+        }
+    }
+    // b*: the first bucket where the running count reaches PAIR_CAP (below < PAIR_CAP ≤
+    // below + count[b*]).
+    let mut below = 0usize;
+    let mut b_star = SORT_BUCKETS - 1;
+    for (b, &c) in count.iter().enumerate() {
+        if below + c as usize >= PAIR_CAP {
+            b_star = b;
+            break;
+        }
+        below += c as usize;
+    }
+    // Keep the buckets ≤ b* (in place: the write index never passes the read index) ...
+    let mut w = 0usize;
+    for r in 0..len {
+        let Some(&x) = pairs.get(r) else {
+            break;
+        };
+        if bk.of(&x) <= b_star {
+            if let Some(d) = pairs.get_mut(w) {
+                *d = x;
+            }
+            w += 1;
+        }
+    }
+    // ... move b*'s pairs behind the others ...
+    let mut split = 0usize;
+    for r in 0..w {
+        let Some(&x) = pairs.get(r) else {
+            break;
+        };
+        if bk.of(&x) < b_star {
+            let Some(&y) = pairs.get(split) else {
+                break;
+            };
+            if let Some(d) = pairs.get_mut(split) {
+                *d = x;
+            }
+            if let Some(d) = pairs.get_mut(r) {
+                *d = y;
+            }
+            split += 1;
+        }
+    }
+    // ... and take the smallest of them.
+    if let Some(tail) = pairs.get_mut(split..w) {
+        if tail.len() <= INSERTION_MAX {
+            insertion_sort(tail);
+        } else {
+            heap_sort_by(tail, |a, b| a.less(b));
+        }
+    }
+    pairs.get(PAIR_CAP - 1).copied()
+}
+
+/// Sorts `pairs[..len]` ascending by (slack, j, k) in place: a monotone bucketing of the
+/// slacks over `range` (an in-place cycle permutation into buckets, so every inversion left is
+/// inside a bucket), then each bucket by insertion (≤ [`INSERTION_MAX`] pairs) or heap sort.
+/// Bounded work: O(len + SORT_BUCKETS) + Σ_b min(b², b log b) ≤ O(len log len).
+fn sort_pairs(
+    pairs: &mut [Pair; PAIR_BUF],
+    len: usize,
+    range: (f64, f64),
+    next: &mut [u32; SORT_BUCKETS],
+    end: &mut [u32; SORT_BUCKETS],
+) {
+    let len = len.min(PAIR_BUF);
+    let bk = Buckets::new(range);
+    let bucket = |p: &Pair| bk.of(p);
+    for c in end.iter_mut() {
+        *c = 0;
+    }
+    for p in pairs.iter().take(len) {
+        if let Some(c) = end.get_mut(bucket(p)) {
+            *c += 1;
+        }
+    }
+    let mut acc = 0u32;
+    for (n, e) in next.iter_mut().zip(end.iter_mut()) {
+        *n = acc;
+        acc += *e;
+        *e = acc;
+    }
+    for b in 0..SORT_BUCKETS {
+        let stop = end.get(b).copied().unwrap_or(0) as usize;
+        loop {
+            let at = next.get(b).copied().unwrap_or(u32::MAX) as usize;
+            if at >= stop {
+                break;
+            }
+            let Some(&x) = pairs.get(at) else {
+                break;
+            };
+            let bx = bucket(&x);
+            if bx == b {
+                if let Some(n) = next.get_mut(b) {
+                    *n += 1;
+                }
+            } else {
+                // Move x to its bucket's cursor; what was there comes here (bx > b: only
+                // unfilled buckets have elements out of place).
+                let Some(n) = next.get_mut(bx) else {
+                    break;
+                };
+                let to = *n as usize;
+                *n += 1;
+                let Some(&y) = pairs.get(to) else {
+                    break;
+                };
+                if let Some(s) = pairs.get_mut(to) {
+                    *s = x;
+                }
+                if let Some(s) = pairs.get_mut(at) {
+                    *s = y;
+                }
+            }
+        }
+    }
+    let mut from = 0usize;
+    for &e in end.iter() {
+        let to = (e as usize).min(len);
+        if let Some(seg) = pairs.get_mut(from..to) {
+            if seg.len() <= INSERTION_MAX {
+                insertion_sort(seg);
+            } else {
+                heap_sort_by(seg, |a, b| a.less(b));
+            }
+        }
+        from = to;
+    }
+}
+
+fn insertion_sort(v: &mut [Pair]) {
+    for i in 1..v.len() {
+        let mut k = i;
+        while k > 0 {
+            match (v.get(k - 1), v.get(k)) {
+                (Some(&a), Some(&b)) if b.less(&a) => {
+                    if let Some(s) = v.get_mut(k - 1) {
+                        *s = b;
+                    }
+                    if let Some(s) = v.get_mut(k) {
+                        *s = a;
+                    }
+                    k -= 1;
+                }
+                _ => break,
+            }
+        }
+    }
+}
+
 /// First-order low-pass of V_cu (the paper's remedy for its discontinuity in time):
 /// τ ẏ = V_cu − y, discretised exactly for an input held over the step.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -1529,8 +1579,6 @@ impl UnveilFilter {
         self.y = Vector6::zeros();
     }
 }
-
-mod select;
 
 #[cfg(test)]
 mod tests;

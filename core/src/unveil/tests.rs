@@ -372,11 +372,12 @@ fn index_keeps_exactly_the_pairs_within_the_margin_sorted_by_slack() {
     });
 }
 
-/// The search keeps exactly the PAIR_CAP smallest (slack, pivot, obstacle) of every candidate,
-/// ties included (duplicated obstacles give equal slacks): against a brute-force total-order
-/// sort, for candidate counts below the capacity, up to twice it, and many times it.
+/// The candidate buffer's cuts (PAIR_BUF, threshold) keep exactly the PAIR_CAP smallest
+/// (slack, pivot, obstacle) of every candidate, ties included (duplicated obstacles give equal
+/// slacks): against a brute-force total-order sort, for candidate counts below the capacity,
+/// between capacity and buffer, and several buffers long.
 #[test]
-fn selection_keeps_exactly_the_smallest_pairs_in_total_order() {
+fn buffer_cuts_keep_exactly_the_smallest_pairs_in_total_order() {
     big_stack(|| {
         let mut rng = Rng(0xBA55_0010);
         let mut ix = Box::new(PairIndex::new());
@@ -411,12 +412,11 @@ fn selection_keeps_exactly_the_smallest_pairs_in_total_order() {
                 }
             }
             all.sort_by(|a, b| a.0.total_cmp(&b.0).then((a.1, a.2).cmp(&(b.1, b.2))));
-            // Exact when nothing is cut, a lower bound above the capacity otherwise.
-            if all.len() <= PAIR_CAP {
+            // Exact until the buffer's first cut, an upper bound after it.
+            if all.len() <= PAIR_BUF {
                 assert_eq!(ix.candidates(), all.len() as u64, "{n_s}x{n_o}x{dup}");
             } else {
-                assert!(ix.candidates() > PAIR_CAP as u64, "{n_s}x{n_o}x{dup}");
-                assert!(ix.candidates() <= all.len() as u64, "{n_s}x{n_o}x{dup}");
+                assert!(ix.candidates() >= all.len() as u64, "{n_s}x{n_o}x{dup}");
             }
             counts.push(all.len());
             all.truncate(PAIR_CAP);
@@ -431,10 +431,10 @@ fn selection_keeps_exactly_the_smallest_pairs_in_total_order() {
         // The cases span every regime of the buffer.
         assert!(counts.iter().any(|&c| c < PAIR_CAP), "{counts:?}");
         assert!(
-            counts.iter().any(|&c| c > PAIR_CAP && c <= 2 * PAIR_CAP),
+            counts.iter().any(|&c| c > PAIR_CAP && c <= PAIR_BUF),
             "{counts:?}"
         );
-        assert!(counts.iter().any(|&c| c > 4 * PAIR_CAP), "{counts:?}");
+        assert!(counts.iter().any(|&c| c > 2 * PAIR_BUF), "{counts:?}");
     });
 }
 
@@ -758,7 +758,7 @@ fn pivot_groups_keep_exactly_the_pairs_within_the_margin() {
         let reach = p.d_a + p.d_o;
         for case in 0..60 {
             let margin = [0.005, 0.02, 0.03][case % 3];
-            let n_s = [9, 67, 300][(case / 3) % 3];
+            let n_s = [GROUP_2 + 1, GROUP_1 + 3, 300][(case / 3) % 3];
             let n_o = (15_000 / n_s).min(1500);
             let mut s = scene_frac(&mut rng, n_s, n_o, 0.05, 0.3);
             match case % 4 {
@@ -804,6 +804,94 @@ fn pivot_groups_keep_exactly_the_pairs_within_the_margin() {
                 assert_eq!(e.status, UnveilStatus::Exact);
             }
         }
+    });
+}
+
+#[test]
+fn bucket_sort_of_pairs_equals_a_total_order_sort() {
+    big_stack(|| {
+        let mut rng = Rng(0xBA55_000C);
+        let mut pairs = Box::new([Pair::ZERO; PAIR_BUF]);
+        let mut next = Box::new([0u32; SORT_BUCKETS]);
+        let mut end = Box::new([0u32; SORT_BUCKETS]);
+        let range = (-0.011, 0.02 + 2.0 * SLACK_EPS);
+        for case in 0..40 {
+            let len = match case % 4 {
+                0 => PAIR_BUF,
+                1 => (rng.next_u64() % 100) as usize,
+                _ => (rng.next_u64() % PAIR_BUF as u64) as usize,
+            };
+            // Spread slacks, heavy ties (one value: a bucket far above INSERTION_MAX), the
+            // range's ends.
+            let mut v: Vec<Pair> = (0..len)
+                .map(|_| Pair {
+                    slack: match case % 3 {
+                        0 => rng.range(range.0, range.1),
+                        1 => 0.001 * (rng.next_u64() % 3) as f64,
+                        _ => [range.0, range.1, 0.0][(rng.next_u64() % 3) as usize],
+                    },
+                    j: (rng.next_u64() % 50) as u32,
+                    k: (rng.next_u64() % 5000) as u32,
+                })
+                .collect();
+            for (d, s) in pairs.iter_mut().zip(&v) {
+                *d = *s;
+            }
+            sort_pairs(&mut pairs, len, range, &mut next, &mut end);
+            v.sort_by(|a, b| {
+                a.slack
+                    .total_cmp(&b.slack)
+                    .then((a.j, a.k).cmp(&(b.j, b.k)))
+            });
+            assert_eq!(&pairs[..len], &v[..], "case {case}");
+        }
+    });
+}
+
+/// The cut keeps exactly the PAIR_CAP smallest by (slack, j, k), the largest of them last,
+/// with spread slacks, heavy ties (a boundary bucket far above INSERTION_MAX) and one value.
+#[test]
+fn cut_of_the_buffer_keeps_the_smallest_pairs_and_returns_the_largest_kept() {
+    big_stack(|| {
+        let mut rng = Rng(0xBA55_0011);
+        let mut pairs = Box::new([Pair::ZERO; PAIR_BUF]);
+        let mut count = Box::new([0u32; SORT_BUCKETS]);
+        let range = (-0.011, 0.02 + 2.0 * SLACK_EPS);
+        for case in 0..12 {
+            let len = PAIR_CAP + 1 + (rng.next_u64() % PAIR_CAP as u64) as usize;
+            let v: Vec<Pair> = (0..len)
+                .map(|_| Pair {
+                    slack: match case % 3 {
+                        0 => rng.range(range.0, range.1),
+                        1 => 0.001 * (rng.next_u64() % 3) as f64,
+                        _ => 0.004,
+                    },
+                    j: (rng.next_u64() % 50) as u32,
+                    k: (rng.next_u64() % 5000) as u32,
+                })
+                .collect();
+            for (d, s) in pairs.iter_mut().zip(&v) {
+                *d = *s;
+            }
+            let max = cut_pairs(&mut pairs, len, range, &mut count);
+            let mut want = v.clone();
+            want.sort_by(|a, b| {
+                a.slack
+                    .total_cmp(&b.slack)
+                    .then((a.j, a.k).cmp(&(b.j, b.k)))
+            });
+            want.truncate(PAIR_CAP);
+            assert_eq!(max, want.last().copied(), "case {case}");
+            let mut got = pairs[..PAIR_CAP].to_vec();
+            assert_eq!(got.last().copied(), max, "case {case}: largest not last");
+            got.sort_by(|a, b| {
+                a.slack
+                    .total_cmp(&b.slack)
+                    .then((a.j, a.k).cmp(&(b.j, b.k)))
+            });
+            assert_eq!(got, want, "case {case}");
+        }
+        assert_eq!(cut_pairs(&mut pairs, PAIR_CAP, range, &mut count), None);
     });
 }
 
@@ -895,41 +983,4 @@ fn reach_slack_is_a_valid_and_tight_bound() {
         }
     }
     assert!(tighter > 5000, "{tighter}");
-}
-
-mod selection;
-
-/// The barrier's specialised logarithm against libm's log1p: a dense grid of x = (d_a − r̂)/d_a
-/// over the barrier's range (r̂ from the floor 1e-3·d_a, and below it, up to d_a), tiny x² (where
-/// u − 1 loses digits), and random samples; the largest relative error is reported.
-#[test]
-fn ln_1m_matches_log1p_within_its_bound() {
-    let mut rng = Rng(0xBA55_0201);
-    let mut xs: Vec<f64> = (0..200_000)
-        .map(|i| i as f64 / 200_000.0 * (1.0 - 1e-4))
-        .collect();
-    for k in 1..200 {
-        xs.push(libm::pow(10.0, -(k as f64) * 0.1));
-    }
-    xs.extend([1e-200, 1e-160, 1e-9, 1e-8, 0.5, 0.7071, 0.7072, 1.0 - 1e-4]);
-    for _ in 0..200_000 {
-        xs.push(rng.range(0.0, 1.0 - 1e-4));
-    }
-    let mut worst: f64 = 0.0;
-    for x in xs {
-        let want = libm::log1p(-x * x);
-        let got = ln_1m(x * x);
-        let rel = if want == 0.0 {
-            got.abs()
-        } else {
-            ((got - want) / want).abs()
-        };
-        assert!(
-            rel <= LN_1M_REL_ERR,
-            "x = {x:e}: {got:e} vs {want:e} ({rel:e})"
-        );
-        worst = worst.max(rel);
-    }
-    std::eprintln!("ln_1m: largest relative error {worst:e}");
-    assert_eq!(ln_1m(0.0), 0.0);
 }
