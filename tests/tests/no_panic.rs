@@ -41,9 +41,12 @@ fn measurements(rng: &mut Rng, scene: &Scene, calm: bool) -> Measurements {
         qd_g: [0.0; 6],
         f: [0.0; 3],
     };
+    // Jitter a plausible reading can have: two readings differ by less than the plausibility
+    // screen's joint-step floor (plausibility.joint_step_floor = 1 mrad), so the calm cycles
+    // reach the laws instead of the implausible-measurement fault.
     for i in 0..6 {
-        m.q_c[i] += rng.range(-0.01, 0.01);
-        m.q_g[i] += rng.range(-0.01, 0.01);
+        m.q_c[i] += rng.range(-4e-4, 4e-4);
+        m.q_g[i] += rng.range(-4e-4, 4e-4);
         m.qd_c[i] = rng.range(-1e-3, 1e-3);
         m.qd_g[i] = rng.range(-1e-3, 1e-3);
     }
@@ -183,6 +186,9 @@ fn sequence(seed: u64, scene: &Scene, frame: &mut Frame, seen: &mut Seen) -> Res
     // The first `calm` cycles get plausible measurements and times (frames stay arbitrary):
     // the normal branches run; afterwards anything goes and a fault soon latches.
     let calm = rng.below(calls);
+    // One sequence in four: after the calm cycles a joint reading runs away at 50 rad/s (a
+    // broken encoder), which the plausibility screen rejects until the fault latches.
+    let runaway = rng.below(4) == 0;
     for c in 0..calls {
         match if c < calm { 99 } else { rng.below(30) } {
             0 => t -= rng.range(0.0, 1.0), // backwards
@@ -203,7 +209,10 @@ fn sequence(seed: u64, scene: &Scene, frame: &mut Frame, seen: &mut Seen) -> Res
                 seen.perceived_ok += u64::from(p.status.as_str() == "ok");
             }
         }
-        let m = measurements(&mut rng, scene, c < calm);
+        let mut m = measurements(&mut rng, scene, c < calm);
+        if runaway && c >= calm {
+            m.q_c[0] += 0.1 * (c - calm + 1) as f64;
+        }
         let cmd = ctl.step(&m, t);
         check(&cmd, &scene.cfg.joint_space.qd_max).map_err(|e| format!("call {c}: {e}"))?;
         match cmd.telemetry.phase {

@@ -45,6 +45,8 @@ struct Run {
     steps: u64,
     accepted: u64,
     phases: [u64; 4],
+    /// The first fault latched, if any (named in a failure's message).
+    fault: Option<&'static str>,
 }
 
 /// A closed loop of `seconds`: both arms integrate the commands (kinematic speedj), a `case`
@@ -82,13 +84,27 @@ fn closed_loop(case: Case, seconds: f64, frames_until: f64, force: [f64; 3]) -> 
         let (cmd, n) = counted(|| ctl.step(&m, t));
         run.allocations += n;
         run.steps += 1;
+        if run.fault.is_none() {
+            run.fault = cmd.telemetry.fault.map(|f| f.as_str());
+        }
         run.phases[match cmd.telemetry.phase {
             Some(Phase::Reach) => 0,
             Some(Phase::Bimanual) => 1,
             Some(Phase::PreCut) => 2,
             _ => 3,
         }] += 1;
-        arms.apply(&cmd.qd_c, &cmd.qd_g, dt);
+        // The arms follow the command within qdd_max, as a UR's speedj does: the controller's
+        // command may step faster where the clearance damper acts (docs/reliability.md), and
+        // an arm that jumped with it would read as an implausible measurement.
+        let qdd = scene.cfg.joint_space.qdd_max;
+        let follow = |cmd: &[f64; 6], now: &[f64; 6]| {
+            core::array::from_fn::<f64, 6, _>(|i| {
+                let a = qdd[i] * dt;
+                cmd[i].clamp(now[i] - a, now[i] + a)
+            })
+        };
+        let (qd_c, qd_g) = (follow(&cmd.qd_c, &arms.qd_c), follow(&cmd.qd_g, &arms.qd_g));
+        arms.apply(&qd_c, &qd_g, dt);
     }
     run
 }
