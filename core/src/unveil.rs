@@ -987,7 +987,7 @@ impl PairIndex {
                 let j = self.fin.get(i).copied().unwrap_or(0) as usize;
                 *p = self.stem.get(j).copied().unwrap_or_else(Vec3::zeros);
             }
-            let (pts, keys) = (&self.obs[..n_fin.min(FRAME_CAP)], &mut self.keys);
+            let (pts, keys) = (self.obs.get(..n_fin).unwrap_or(&[]), &mut self.keys);
             select::morton_order(pts, &mut self.operm, &mut self.list2, keys);
             for (d, &i) in self.pperm.iter_mut().zip(self.operm.iter()).take(n_fin) {
                 *d = self.fin.get(i as usize).copied().unwrap_or(0);
@@ -1081,7 +1081,7 @@ impl PairIndex {
             return BuildStatus::Complete;
         }
         select::morton_order(
-            &self.obs[..n_kept],
+            self.obs.get(..n_kept).unwrap_or(&[]),
             &mut self.operm,
             &mut self.list2,
             &mut self.keys,
@@ -1354,9 +1354,8 @@ fn culled_pairs(
                     if !(slack <= c.keep_limit) {
                         continue;
                     }
-                    let Some(x) = pairs.get_mut(len) else {
-                        return None;
-                    };
+                    // The (PAIR_CAP + 1)-th qualifying pair: the search takes over.
+                    let x = pairs.get_mut(len)?;
                     *x = Pair { slack, j, k };
                     len += 1;
                 }

@@ -28,7 +28,8 @@ pub const LEAF_O: usize = 8;
 /// ⌈n / 2^d⌉ ≤ leaf.
 pub const fn depth_for(n: usize, leaf: usize) -> u32 {
     let mut d = 0u32;
-    while d < 31 && n.div_ceil(1 << d) > leaf {
+    // ⌈n / 2^d⌉ by shifts: no division, no panic path.
+    while d < 31 && (n + (1usize << d) - 1) >> d > leaf {
         d += 1;
     }
     d

@@ -911,7 +911,16 @@ fn ln_1m_matches_log1p_within_its_bound() {
     for k in 1..200 {
         xs.push(libm::pow(10.0, -(k as f64) * 0.1));
     }
-    xs.extend([1e-200, 1e-160, 1e-9, 1e-8, 0.5, 0.7071, 0.7072, 1.0 - 1e-4]);
+    xs.extend([
+        1e-200,
+        1e-160,
+        1e-9,
+        1e-8,
+        0.5,
+        0.54119,
+        0.54120,
+        1.0 - 1e-4,
+    ]);
     for _ in 0..200_000 {
         xs.push(rng.range(0.0, 1.0 - 1e-4));
     }

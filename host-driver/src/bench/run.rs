@@ -41,17 +41,16 @@ pub const TIME_BUDGET_S: f64 = 60.0;
 pub const PAINT_DEPTH: usize = 4 << 20;
 
 /// Instruction-count limits of one call (callgrind, `Ir`) for the full and adversarial cases:
-/// `precut bench` fails (exit 1) when a count exceeds its limit. Each is 1.5× the count measured
-/// when the limit was set (2026-12-14, after the tight pair slack, the per-pivot rays,
-/// PAIR_CAP = 8,192 and the build's threshold test before the tight bound; release build, paper
-/// configuration; measured: full step 444,850, full ingest 12,875,582, adversarial step
-/// 2,495,136, adversarial ingest 5,975,209,612), so a regression of more than half fails while
-/// compiler noise does not. Lower them when the core gets faster.
+/// `precut bench` fails (exit 1) when a count exceeds its limit. Each is 1.25× the count in
+/// `docs/bench/bench.json` (release build, paper configuration; written by
+/// `precut bench --json > docs/bench/bench.json`: full step 401,746, full ingest 14,654,593,
+/// adversarial step 2,030,717, adversarial ingest 747,042,379), so a regression of a quarter
+/// fails while compiler noise does not. Lower them when the core gets faster (docs/wcet.md).
 pub const INSTRUCTION_LIMITS: [(Case, Call, u64); 4] = [
-    (Case::Full, Call::Step, 667_000),
-    (Case::Full, Call::Ingest, 19_310_000),
-    (Case::Adversarial, Call::Step, 3_743_000),
-    (Case::Adversarial, Call::Ingest, 8_960_000_000),
+    (Case::Full, Call::Step, 503_000),
+    (Case::Full, Call::Ingest, 18_319_000),
+    (Case::Adversarial, Call::Step, 2_539_000),
+    (Case::Adversarial, Call::Ingest, 933_803_000),
 ];
 
 /// The limit for (case, call), if one is set.
