@@ -76,7 +76,11 @@ fn check_trace(f: &std::path::Path, name: &str) {
     match FAULTS.iter().find(|(stem, _)| *stem == name) {
         Some((_, fault)) => {
             // Its own fault, latched first (the core keeps the first fault it latches).
-            assert_eq!(v.faults_seen, [*fault], "{name} latches another fault: {v:?}");
+            assert_eq!(
+                v.faults_seen,
+                [*fault],
+                "{name} latches another fault: {v:?}"
+            );
             assert!(v.phases_seen.contains(&"fault"), "{name}: {v:?}");
         }
         None if name == "mockup-vine-whole" => {
