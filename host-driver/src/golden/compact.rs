@@ -59,17 +59,23 @@ pub struct DepthFrame {
 }
 
 impl DepthFrame {
-    /// The real area of the source image, its intrinsics and pose.
-    pub fn of(src: &DepthSource<'_>) -> DepthFrame {
-        let mut d = DepthFrame {
-            intrinsics: src.intrinsics,
+    /// An image of no pixels with these intrinsics, at the identity pose: a buffer that
+    /// [`DepthFrame::copy_from`] fills.
+    pub fn empty(intrinsics: DepthIntrinsics) -> DepthFrame {
+        DepthFrame {
+            intrinsics,
             width: 0,
             height: 0,
             translation: [0.0; 3],
             rotation: [0.0; 4],
             depth: Vec::new(),
             stem: Vec::new(),
-        };
+        }
+    }
+
+    /// The real area of the source image, its intrinsics and pose.
+    pub fn of(src: &DepthSource<'_>) -> DepthFrame {
+        let mut d = DepthFrame::empty(src.intrinsics);
         d.copy_from(src);
         d
     }

@@ -285,21 +285,13 @@ impl FrameItem {
                 depth: None,
             },
             centre: None,
-            image: DepthFrame {
-                intrinsics: DepthIntrinsics {
-                    fx: 0.0,
-                    fy: 0.0,
-                    cx: 0.0,
-                    cy: 0.0,
-                    decimation: 1,
-                },
-                width: 0,
-                height: 0,
-                translation: [0.0; 3],
-                rotation: [0.0; 4],
-                depth: Vec::new(),
-                stem: Vec::new(),
-            },
+            image: DepthFrame::empty(DepthIntrinsics {
+                fx: 0.0,
+                fy: 0.0,
+                cx: 0.0,
+                cy: 0.0,
+                decimation: 1,
+            }),
             image_valid: false,
         }
     }
