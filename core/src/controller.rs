@@ -516,15 +516,28 @@ impl Controller {
         };
         let (mut qd_c, mut qd_g) = (to_arr(&qd_c), to_arr(&qd_g));
         // Clearance (issue 5): while moving, shape both commands so no capsule pair closes
-        // faster than the damper allows (after the acceleration limit, so the command sent
-        // satisfies the clearance constraint); below clearance_stop, fault. While stopping or
-        // holding, only measure: the stop ramp must stay within the acceleration limit.
+        // faster than the damper allows; below clearance_stop, fault. A reshaped command is
+        // acceleration-limited again, both arms with one scale (issue 19: the command sent is
+        // always within qdd_max·dt of the previous one, as a real arm's speedj would follow it;
+        // it satisfies the damper whenever the previous command did and otherwise closes on it
+        // as fast as qdd_max allows). While stopping or holding, only measure: the stop ramp
+        // must stay within the acceleration limit.
         let frames_c = ArmFrames::of(&self.kin_c, &m.q_c);
         let frames_g = ArmFrames::of(&self.kin_g, &m.q_g);
         let clr = if matches!(self.phase, Phase::Reach | Phase::Bimanual) {
             let clr = self
                 .clearance
                 .apply_frames(&frames_c, &frames_g, &mut qd_c, &mut qd_g);
+            if clr.damped && !clr.stop {
+                kinematics::limit_accel_pair(
+                    &mut qd_c,
+                    &mut qd_g,
+                    &self.qd_prev_c,
+                    &self.qd_prev_g,
+                    &js.qdd_max,
+                    dt_cfg,
+                );
+            }
             if clr.stop {
                 self.latch(Fault::Clearance, t);
                 // Ramp down from the previous command, as for every fault.

@@ -506,6 +506,59 @@ pub fn limit_accel(
     out
 }
 
+/// Acceleration limiting of both arms' commands together, for a command the clearance damper
+/// reshaped: `x = [qd_c; qd_g]` becomes `x_prev + s·(x − x_prev)` with one scale `s ∈ [0, 1]`
+/// for all 12 joints, the largest with `|Δ_i| ≤ qdd_max_i·dt` on every joint of both arms (the
+/// final per-joint clamp only removes rounding). One common `s` keeps the result on the segment
+/// from the previous command to the damped one: the damper's feasible set is convex, so when
+/// the previous command satisfied the damper's constraints the result does too, and otherwise
+/// each constraint's violation shrinks by the factor `1 − s` (clearance module, "Velocity
+/// damper"). Non-finite input is treated as in [`limit_accel`]. Bounded work: O(12).
+pub fn limit_accel_pair(
+    qd_c: &mut [f64; N_JOINTS],
+    qd_g: &mut [f64; N_JOINTS],
+    prev_c: &Vector6<f64>,
+    prev_g: &Vector6<f64>,
+    qdd_max: &[f64; N_JOINTS],
+    dt: f64,
+) {
+    let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+    if !finite(prev_c.as_slice()) || !finite(prev_g.as_slice()) {
+        *qd_c = [0.0; N_JOINTS];
+        *qd_g = [0.0; N_JOINTS];
+        return;
+    }
+    if !finite(qd_c) || !finite(qd_g) {
+        *qd_c = [0.0; N_JOINTS];
+        *qd_g = [0.0; N_JOINTS];
+    }
+    let dt = if dt.is_finite() && dt > 0.0 { dt } else { 0.0 };
+    let mut step = [0.0; N_JOINTS];
+    for (st, a) in step.iter_mut().zip(qdd_max.iter()) {
+        let a = if a.is_finite() && *a > 0.0 { *a } else { 0.0 };
+        *st = a * dt;
+    }
+    let d_c = Vector6::from_column_slice(qd_c) - prev_c;
+    let d_g = Vector6::from_column_slice(qd_g) - prev_g;
+    if !finite(d_c.as_slice()) || !finite(d_g.as_slice()) {
+        // Only possible when a change overflows: no change this cycle.
+        qd_c.copy_from_slice(prev_c.as_slice());
+        qd_g.copy_from_slice(prev_g.as_slice());
+        return;
+    }
+    let s = whole_vector_scale(&d_c, &step).min(whole_vector_scale(&d_g, &step));
+    for (out, (prev, delta)) in [(qd_c, (prev_c, &d_c)), (qd_g, (prev_g, &d_g))] {
+        if s < 1.0 {
+            for ((o, p), d) in out.iter_mut().zip(prev.iter()).zip(delta.iter()) {
+                *o = p + d * s;
+            }
+        }
+        for ((o, p), st) in out.iter_mut().zip(prev.iter()).zip(step.iter()) {
+            *o = clamp_total(*o, p - st, p + st);
+        }
+    }
+}
+
 /// `x.clamp(lo, hi)` without its `lo <= hi` assertion (a panic path the optimiser cannot
 /// always remove): the same two comparisons in the same order, so the result is bit-identical
 /// to `f64::clamp` wherever that does not panic. NaN `x` stays NaN; a NaN bound compares false
@@ -1178,6 +1231,87 @@ mod tests {
                 qd_prev = out;
             }
         }
+    }
+
+    /// `limit_accel_pair` against its closed form: every joint of both arms within qdd_max·dt
+    /// of the previous command, the result on the segment from the previous command to the
+    /// target with one scale for both arms, that scale the largest allowed (some joint at its
+    /// bound, or the target itself), and a random half-space constraint `aᵀx ≥ b` that both the
+    /// previous command and the target satisfy still satisfied (convexity, the damper's case).
+    #[test]
+    fn pair_accel_limit_is_one_scale_on_the_segment_and_keeps_a_convex_constraint() {
+        let mut rng = Rng(19);
+        let js = js_paper();
+        let step: [f64; 6] = core::array::from_fn(|i| js.qdd_max[i] * js.dt);
+        for case in 0..200_000 {
+            let (pc, pg) = (rng.vec6(3.0), rng.vec6(3.0));
+            let mag = if case % 3 == 0 { 0.01 } else { 3.0 };
+            let (tc, tg) = (pc + rng.vec6(mag), pg + rng.vec6(mag));
+            let (mut c, mut g) = (to_arr6(&tc), to_arr6(&tg));
+            limit_accel_pair(&mut c, &mut g, &pc, &pg, &js.qdd_max, js.dt);
+            let mut s_max: f64 = 1.0;
+            for i in 0..6 {
+                assert!(
+                    (c[i] - pc[i]).abs() <= step[i] * (1.0 + 1e-12),
+                    "case {case}"
+                );
+                assert!(
+                    (g[i] - pg[i]).abs() <= step[i] * (1.0 + 1e-12),
+                    "case {case}"
+                );
+                s_max = s_max
+                    .min(step[i] / (tc[i] - pc[i]).abs())
+                    .min(step[i] / (tg[i] - pg[i]).abs());
+            }
+            for i in 0..6 {
+                let want_c = pc[i] + (tc[i] - pc[i]) * s_max;
+                let want_g = pg[i] + (tg[i] - pg[i]) * s_max;
+                assert!(
+                    (c[i] - want_c).abs() <= 1e-12,
+                    "case {case}: {} vs {want_c}",
+                    c[i]
+                );
+                assert!(
+                    (g[i] - want_g).abs() <= 1e-12,
+                    "case {case}: {} vs {want_g}",
+                    g[i]
+                );
+            }
+            // A half-space through both endpoints' side: b = min(aᵀprev, aᵀtarget).
+            let a: [f64; 12] = core::array::from_fn(|_| rng.range(-1.0, 1.0));
+            let dot = |x: &[f64], y: &[f64]| -> f64 {
+                a[..6].iter().zip(x).map(|(p, q)| p * q).sum::<f64>()
+                    + a[6..].iter().zip(y).map(|(p, q)| p * q).sum::<f64>()
+            };
+            let b = dot(pc.as_slice(), pg.as_slice()).min(dot(tc.as_slice(), tg.as_slice()));
+            assert!(dot(&c, &g) >= b - 1e-9, "case {case}");
+        }
+    }
+
+    fn to_arr6(v: &Vector6<f64>) -> [f64; 6] {
+        core::array::from_fn(|i| v[i])
+    }
+
+    #[test]
+    fn pair_accel_limit_is_total() {
+        let js = js_paper();
+        let (mut c, mut g) = ([f64::NAN; 6], [1.0; 6]);
+        limit_accel_pair(
+            &mut c,
+            &mut g,
+            &Vector6::repeat(0.5),
+            &Vector6::zeros(),
+            &js.qdd_max,
+            js.dt,
+        );
+        for i in 0..6 {
+            assert!((c[i] - 0.5).abs() <= js.qdd_max[i] * js.dt + 1e-15, "{c:?}");
+            assert!(g[i].abs() <= js.qdd_max[i] * js.dt + 1e-15, "{g:?}");
+        }
+        let (mut c, mut g) = ([1.0; 6], [1.0; 6]);
+        let nan = Vector6::repeat(f64::NAN);
+        limit_accel_pair(&mut c, &mut g, &nan, &Vector6::zeros(), &js.qdd_max, js.dt);
+        assert_eq!((c, g), ([0.0; 6], [0.0; 6]));
     }
 
     #[test]

@@ -131,16 +131,15 @@ fn run(spec: &str, seed: u64, loop_s: f64) -> SimRunSummary {
     .summary
 }
 
-/// The run's command and clearance violations, and the commands beyond a limit while the
-/// core's clearance damper acted (the arms inside `clearance_influence`): the core shapes the
-/// command for the clearance after its acceleration limit, on purpose, so that the clearance
-/// wins. Those are shown, and not counted against the fault (they are the core's, with or
-/// without a fault).
+/// The run's command and clearance violations, and how many of them came while the arms were
+/// inside `clearance_influence` (the core's clearance damper acting). The core limits a damped
+/// command's acceleration too (`kinematics::limit_accel_pair`), so those count like any other;
+/// they are shown apart only to say where a violation happened.
 fn split_violations(s: &SimRunSummary) -> (u64, u64) {
     let f = s.fault_injection.as_ref().unwrap();
     let (c, m) = (&f.commands, &f.monitor);
     (
-        c.speed_violations + c.accel_violations + m.clearance_violations,
+        c.speed_violations + c.accel_violations + m.clearance_violations + c.damped,
         c.damped,
     )
 }
@@ -313,7 +312,7 @@ fn judge(row: &Row, s: &SimRunSummary, attempt: &str) -> Judged {
     Judged { line, verdict }
 }
 
-const HEAD: &str = "| fault (camera arm's link) | expected | outcome | fault start → stop at both arms / both at rest (emulators; speed and deceleration when the stop arrived) | detectable after | bound | verdict | violations / speedj checked / max qd/qd_max / max Δqd/(qdd_max·dt) / beyond a limit with the clearance damper acting (not counted) / min clearance | stats and summary complete |\n|---|---|---|---|---|---|---|---|---|\n";
+const HEAD: &str = "| fault (camera arm's link) | expected | outcome | fault start → stop at both arms / both at rest (emulators; speed and deceleration when the stop arrived) | detectable after | bound | verdict | violations / speedj checked / max qd/qd_max / max Δqd/(qdd_max·dt) / of the violations, with the clearance damper acting / min clearance | stats and summary complete |\n|---|---|---|---|---|---|---|---|---|\n";
 
 fn write_doc(section: &str) {
     let Ok(path) = std::env::var("PRECUT_RELIABILITY_DOC") else {
@@ -379,6 +378,8 @@ fn bit_flips_in_actual_q_at_one_per_thousand_never_give_an_unbounded_command() {
     let mut loop_s: f64 = 0.0;
     let mut damped = 0u64;
     let (mut flips, mut packages, mut rejected, mut violations) = (0u64, 0u64, 0u64, 0u64);
+    // Which limit each violation broke, and the first one's command, for the failure message.
+    let mut kinds = Vec::new();
     let mut runs = 0;
     let mut faults = Vec::new();
     // Until 60 s of loop time under flips (a run ends early at the pre-cut state).
@@ -393,6 +394,15 @@ fn bit_flips_in_actual_q_at_one_per_thousand_never_give_an_unbounded_command() {
         loop_s += s.run.cycles as f64 * 0.002;
         flips += f.flips;
         let (v, d) = split_violations(&s);
+        if v > 0 {
+            kinds.push(format!(
+                "run {runs}: {} over qd_max, {} over qdd_max·dt, {} samples below clearance_stop; first {:?}",
+                f.commands.speed_violations,
+                f.commands.accel_violations,
+                f.monitor.clearance_violations,
+                f.commands.first_violation
+            ));
+        }
         damped += d;
         packages += f.packages;
         rejected += u64::from(s.run.rejected_readings);
@@ -402,14 +412,14 @@ fn bit_flips_in_actual_q_at_one_per_thousand_never_give_an_unbounded_command() {
         }
     }
     let line = format!(
-        "| bit flips in actual_q, 1 per 1,000 packages | {runs} | {loop_s:.1} s | {packages} | {flips} | {rejected} | {violations} ({damped} more with the clearance damper acting) | {} |\n",
+        "| bit flips in actual_q, 1 per 1,000 packages | {runs} | {loop_s:.1} s | {packages} | {flips} | {rejected} | {violations} ({damped} of them with the clearance damper acting) | {} |\n",
         if faults.is_empty() { "none".into() } else { faults.join(", ") }
     );
     eprint!("{line}");
     let text = format!("| fault | runs | loop time | packages | flips | readings rejected by the core | violations | stops |\n|---|---|---|---|---|---|---|---|\n{line}");
     std::fs::write(table_path("flips"), text).unwrap();
     write_doc("flips");
-    assert_eq!(violations, 0);
+    assert_eq!(violations, 0, "{kinds:#?}");
     assert!(
         loop_s >= 60.0,
         "only {loop_s} s of loop time: stops {faults:?}"

@@ -34,9 +34,10 @@ pub struct CommandStats {
     pub speed_violations: u64,
     pub accel_violations: u64,
     /// Commands beyond a limit while the arms' true clearance was inside
-    /// `clearance.clearance_influence` (the monitor, [`super::proxy::Clock::in_damper`]): the
-    /// core's clearance damper shapes the command after its acceleration limit, on purpose.
-    /// Counted apart from the violations above.
+    /// `clearance.clearance_influence` (the monitor, [`super::proxy::Clock::in_damper`]), where
+    /// the core's clearance damper may reshape the command. Counted here instead of in the two
+    /// counts above, so a report can say where a violation happened; the core limits a damped
+    /// command's acceleration as well, so these are violations too.
     pub damped: u64,
     /// The largest |qd_i| / qd_max_i and |Δqd_i| / (qdd_max_i · dt).
     pub max_speed_ratio: f64,
@@ -149,7 +150,7 @@ impl Tap {
             c.speed_violations += u64::from(over_v);
             c.accel_violations += u64::from(over_a);
         }
-        if (over_v || over_a) && !damped && c.first_violation.is_none() {
+        if (over_v || over_a) && c.first_violation.is_none() {
             let t = self.clock.map_or(f64::NAN, |k| k.secs());
             c.first_violation = Some((t, qd, self.last_qd.unwrap_or_default()));
         }
