@@ -1,10 +1,10 @@
 #!/usr/bin/env bash
 # The acceptance runs of `precut run --record`, back to back, writing the JSON files quoted in
 # docs/verification.md into docs/verification/ (the traces themselves go to $TMPDIR):
-# - a whole real-time `precut run --sim mockup-vine --record` (to the pre-cut state) and its
-#   `precut verify --json`;
-# - `precut run --sim mockup-vine` without and with `--record`, alternating, ROUNDS times each
-#   (--duration 60: each run ends at the pre-cut state, ≈ 30 s), for the missed deadlines;
+# - a whole real-time `precut run --sim mockup-vine --record` of 60 s (the pre-cut state at
+#   ≈ 29.5 s, then held: `--hold 60`, ended by `--duration 60`) and its `precut verify --json`;
+# - `precut run --sim mockup-vine` without and with `--record`, alternating, ROUNDS times each,
+#   60 s each in the same way, for the missed deadlines;
 # - the bytes per frame of the traces (the whole run's, and the 1 s golden fixture's);
 # - the bytes per frame of a whole simulated mock-up run (ideal hardware, 30 frames per second)
 #   in format 2 (points) and 3 (compact frames), its frames and cycles re-encoded apart by the
@@ -24,16 +24,16 @@ P=target/debug/precut
 # The loaded-VM limits (as the real-time tests): a shared 2-core machine pauses the loop for
 # tens of ms at times; these keep such a pause from ending the run, so that every run reaches
 # the pre-cut state and its missed deadlines are counted over the whole run.
-L="--max-missed-streak 1000 --stall-cycles 250 --watchdog-hz 5"
+L="--max-missed-streak 1000 --stall-cycles 250 --watchdog-hz 5 --duration 60 --hold 60"
 set +e
 if [ "${SKIP_RT:-0}" != 1 ]; then
-$P run --sim mockup-vine --duration 60 $L --record "$TMP/whole.trace" --stats "$OUT/whole-run-stats.json" \
+$P run --sim mockup-vine $L --record "$TMP/whole.trace" --stats "$OUT/whole-run-stats.json" \
     > "$OUT/whole-run-summary.json"
 $P verify "$TMP/whole.trace" --json > "$OUT/whole-run-verify.json"
 echo "verify exit $?"
 for i in $(seq 1 "$ROUNDS"); do
-    $P run --sim mockup-vine --duration 60 $L --stats "$OUT/plain-$i-stats.json" > "$OUT/plain-$i-summary.json"
-    $P run --sim mockup-vine --duration 60 $L --record "$TMP/rec-$i.trace" --stats "$OUT/record-$i-stats.json" \
+    $P run --sim mockup-vine $L --stats "$OUT/plain-$i-stats.json" > "$OUT/plain-$i-summary.json"
+    $P run --sim mockup-vine $L --record "$TMP/rec-$i.trace" --stats "$OUT/record-$i-stats.json" \
         > "$OUT/record-$i-summary.json"
     $P verify "$TMP/rec-$i.trace" --json > "$OUT/record-$i-verify.json"
 done

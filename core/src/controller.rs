@@ -255,13 +255,17 @@ impl Controller {
     /// estimated, and rebuilds the unveiling pair index around the frame's p_c.
     ///
     /// `t` [s] is the host's time of arrival; the frame carries its capture time. A frame not
-    /// newer than the previous one is ignored (`Stale`).
+    /// newer than the previous one is ignored (`Stale`); so is every frame after a fault, and in
+    /// the pre-cut state a frame only shows the camera alive ([`Controller::note_frame_alive`]).
     ///
     /// Bounded work: O(n_W) for the perception passes plus the free-space search (see
     /// [`perception::perceive`]) and, for the pair index, the grouped culling tests and the pair
     /// sort of [`PairIndex::build`] (≤ n_O (1 + n_S/G₁) + (n_S/G₂) n₁ + n_S n₂ distance tests and
     /// O(P log P)), all within the capacities `FRAME_CAP`, `STEM_CAP` and the pair capacity.
     pub fn ingest_frame(&mut self, frame: &Frame, t: f64) -> IngestReport {
+        if self.phase == Phase::PreCut {
+            self.note_frame_alive(frame.t_capture());
+        }
         if matches!(self.phase, Phase::Fault | Phase::PreCut) {
             return IngestReport::Ignored;
         }
@@ -597,6 +601,16 @@ impl Controller {
         }
     }
 
+    /// In the pre-cut state a frame changes nothing the laws use (the state is held), but it
+    /// still shows the camera alive: its capture time, if newer and finite, becomes the newest
+    /// frame's, so `safety.frame_timeout` goes on guarding the camera while the state is held.
+    /// Bounded work: O(1).
+    pub(crate) fn note_frame_alive(&mut self, t_capture: f64) {
+        if t_capture.is_finite() && self.t_frame.is_none_or(|tf| t_capture > tf) {
+            self.t_frame = Some(t_capture);
+        }
+    }
+
     /// Reach → Bimanual: adopt the newest frame's re-estimated p_sb and its p_gd and n_c
     /// (clarifications "Coordination"), reset the force integral.
     /// Issue 14: the re-tare is decided here, from the perceived stem (slack or not) and the
@@ -834,6 +848,57 @@ mod tests {
             }
         }
         (out, w)
+    }
+
+    /// Runs the loop to the pre-cut state, then `hold_s` longer, with frames during the hold
+    /// or not; returns the commands of the hold.
+    fn run_and_hold(seed: u64, hold_s: f64, frames_in_hold: bool) -> (Vec<Command>, Config) {
+        let mut w = World::new(seed);
+        let mut ctl =
+            Box::new(Controller::new(&w.cfg, w.p_sb + Vec3::new(0.0, 0.0, -0.05)).unwrap());
+        let mut frame = Box::new(Frame::new());
+        let dt = w.cfg.joint_space.dt;
+        let mut held = Vec::new();
+        let mut precut_at = None;
+        for k in 0..(60.0 / dt) as usize {
+            let t = k as f64 * dt;
+            if k % 17 == 0 && (precut_at.is_none() || frames_in_hold) {
+                w.frame(t, &mut frame);
+                ctl.ingest_frame(&frame, t);
+            }
+            let cmd = ctl.step(&w.measurements(), t);
+            w.integrate(&cmd, dt);
+            if let Some(t0) = precut_at {
+                held.push(cmd);
+                if t - t0 >= hold_s {
+                    break;
+                }
+            } else if ctl.phase() == Phase::PreCut {
+                precut_at = Some(t);
+            }
+        }
+        assert!(precut_at.is_some(), "the pre-cut state was not reached");
+        (held, w.cfg)
+    }
+
+    #[test]
+    fn the_precut_state_holds_while_frames_come_and_times_out_when_they_stop() {
+        let (held, cfg) = run_and_hold(1, 3.0, true);
+        assert!(cfg.safety.frame_timeout < 3.0);
+        for c in &held {
+            assert_eq!(c.telemetry.fault, None);
+            assert_eq!(c.telemetry.phase, Some(Phase::PreCut));
+        }
+        let last = held.last().unwrap();
+        assert_eq!((last.qd_c, last.qd_g), ([0.0; 6], [0.0; 6]));
+        let (held, cfg) = run_and_hold(1, 3.0, false);
+        let first = held
+            .iter()
+            .position(|c| c.telemetry.fault.is_some())
+            .expect("no frame timeout without frames");
+        assert_eq!(held[first].telemetry.fault, Some(Fault::FrameTimeout));
+        let after = first as f64 * cfg.joint_space.dt;
+        assert!(after <= cfg.safety.frame_timeout + 0.1, "{after} s");
     }
 
     #[test]

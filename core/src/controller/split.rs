@@ -105,11 +105,15 @@ impl FramePreparer {
 
 impl Controller {
     /// The cheap half of [`Controller::ingest_frame`]: takes a frame prepared by
-    /// [`FramePreparer::prepare`] (same rules: ignored after a fault or the pre-cut state,
+    /// [`FramePreparer::prepare`] (same rules: ignored after a fault or the pre-cut state — where it only shows the camera
+    /// alive, [`Controller::note_frame_alive`] —,
     /// `Stale` unless newer than the previous frame or when `t` is not finite).
     ///
     /// Bounded work: O(1) plus [`PairIndex::copy_from`] (the used prefixes only).
     pub fn adopt_prepared(&mut self, prep: &PreparedFrame, t: f64) -> IngestReport {
+        if let (Phase::PreCut, Some(tc)) = (self.phase, prep.t_capture) {
+            self.note_frame_alive(tc);
+        }
         if matches!(self.phase, Phase::Fault | Phase::PreCut) {
             return IngestReport::Ignored;
         }

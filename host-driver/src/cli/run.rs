@@ -51,6 +51,11 @@ pub struct RunArgs {
     /// Stop after this many seconds (default: at the pre-cut state).
     #[arg(long)]
     pub duration: Option<f64>,
+    /// After the pre-cut state is reached, hold it this many seconds (the cutter's time) before
+    /// the run ends: the loop, the core and any recording go on, both arms at rest, and a fault
+    /// meanwhile still stops them. `--duration` ends the run first.
+    #[arg(long, value_name = "S", default_value_t = 0.0)]
+    pub hold: f64,
     /// Write the timing statistics here (JSON).
     #[arg(long)]
     pub stats: Option<PathBuf>,
@@ -146,6 +151,12 @@ pub fn run(a: RunArgs) -> anyhow::Result<RunResult> {
             )));
         }
     }
+    if !(a.hold.is_finite() && (0.0..=3600.0).contains(&a.hold)) {
+        return Err(bad(format!(
+            "--hold {}: must be a number of seconds in [0, 3600]",
+            a.hold
+        )));
+    }
     if !(a.watchdog_hz.is_finite() && a.watchdog_hz > 0.0) {
         return Err(bad(format!(
             "--watchdog-hz {}: must be positive",
@@ -227,6 +238,7 @@ pub fn run(a: RunArgs) -> anyhow::Result<RunResult> {
         config,
     );
     p.duration = a.duration;
+    p.hold_s = a.hold;
     p.rt = RtRequest {
         cpu: a.cpu,
         priority: a.priority,

@@ -101,6 +101,10 @@ pub struct RunParams {
     pub config: Config,
     /// Stop after this long [s] (else at the pre-cut state or a fault).
     pub duration: Option<f64>,
+    /// `--hold S`: after the pre-cut state is reached, go on for this long [s] with the core
+    /// holding it (both arms at rest, the bunch held) before the run ends: the time the cutter
+    /// needs. 0: end at the pre-cut state. `duration` still ends the run first.
+    pub hold_s: f64,
     pub rt: RtRequest,
     /// Consecutive missed deadlines that count as a fault.
     pub miss_streak_limit: u32,
@@ -141,6 +145,7 @@ impl RunParams {
             grasp_arm,
             config,
             duration: None,
+            hold_s: 0.0,
             rt: RtRequest {
                 cpu: None,
                 priority: 80,
@@ -805,6 +810,8 @@ pub fn run(p: &RunParams, source: Box<dyn FrameSource>) -> anyhow::Result<RunOut
             let (mut st_c, mut st_g) = (s_c, s_g);
             let mut schedule = Schedule::new(MonoNs::now().plus_ns(period_ns), period_ns);
             let end_ns = p.duration.map(|d| t0.plus_ns((d * 1e9) as i64));
+            // Set when the pre-cut state is first reached: the end of the hold (`--hold`).
+            let mut hold_end_ns: Option<MonoNs> = None;
             // ---------------------------------------------------------------- the loop
             let loop_fault = loop {
                 rtsetup::sleep_until(schedule.deadline());
@@ -920,7 +927,11 @@ pub fn run(p: &RunParams, source: Box<dyn FrameSource>) -> anyhow::Result<RunOut
                 duration_s = t;
                 if last_phase == Phase::PreCut {
                     reached_precut = true;
-                    break None;
+                    let hold_end =
+                        *hold_end_ns.get_or_insert(done.plus_ns((p.hold_s * 1e9) as i64));
+                    if done >= hold_end {
+                        break None;
+                    }
                 }
                 if end_ns.is_some_and(|e| done >= e) {
                     break None;
