@@ -92,6 +92,11 @@ pub struct Coordination {
     pub tol_position: f64,
     /// Tolerance on angle(y_g, n_c) [rad].
     pub tol_alignment: f64,
+    /// Tolerance on angle(y_g, the stem direction the newest frame shows) [rad] (issue 14): the
+    /// check of the pre-cut state against the live stem, which no calibration offset of the
+    /// camera or the grasping arm's base moves; without a stem in the newest frame the pre-cut
+    /// state is not declared.
+    pub tol_alignment_live: f64,
     /// Tolerance on |e_fg| [N].
     pub tol_force: f64,
     /// Tolerance on the centering angle θ [rad].
@@ -949,6 +954,7 @@ impl Config {
         c.non_negative(k.precut_hold, "coordination.precut_hold");
         c.positive(k.tol_position, "coordination.tol_position");
         c.positive(k.tol_alignment, "coordination.tol_alignment");
+        c.positive(k.tol_alignment_live, "coordination.tol_alignment_live");
         c.positive(k.tol_force, "coordination.tol_force");
         c.positive(k.tol_theta, "coordination.tol_theta");
         c.non_negative(k.tol_distance, "coordination.tol_distance");
@@ -1095,6 +1101,7 @@ mod schema {
                 "precut_hold",
                 "tol_position",
                 "tol_alignment",
+                "tol_alignment_live",
                 "tol_force",
                 "tol_theta",
                 "tol_distance",

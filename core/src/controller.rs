@@ -25,6 +25,7 @@ use crate::perception::{self, Percept, PerceptionScratch};
 use crate::plausible::Screen;
 use crate::reach::{self, RoiFilter};
 use crate::safety::{self, Arm, Fault};
+use crate::stem;
 use crate::unveil::{PairIndex, UnveilFilter, UnveilStatus};
 use crate::Vec3;
 
@@ -62,6 +63,10 @@ pub struct Telemetry {
     pub alignment: f64,
     /// n_cᵀ f [N] (0 before the bimanual phase).
     pub force_along_n_c: f64,
+    /// In the bimanual phase: angle(y_g, s_live) [rad], s_live the stem direction the newest
+    /// frame with a stem shows (mean(B) − mean(T), which no calibration offset moves); `None`
+    /// when no frame captured within `coordination.precut_hold` of the newest one showed a stem.
+    pub alignment_live: Option<f64>,
     /// The latched fault, if any.
     pub fault: Option<Fault>,
     /// The latest phase switch.
@@ -135,6 +140,9 @@ pub struct Controller {
     p_sb: Option<Vec3>,
     /// The newest frame's own perception (candidate p_sb, p_gd, n_c for the switch).
     latest: Option<Percept>,
+    /// The stem direction of the newest frame that showed a stem, and that frame's capture
+    /// time [s] ([`stem::live_direction`]; issue 14's live stem check).
+    s_live: Option<(Vec3, f64)>,
     /// p_gd and n_c, fixed at the bimanual start (None: no free space, grasp holds still).
     p_gd: Option<Vec3>,
     n_c: Option<Vec3>,
@@ -208,6 +216,7 @@ impl Controller {
             roi_target: p_r0,
             p_sb: None,
             latest: None,
+            s_live: None,
             p_gd: None,
             n_c: None,
             integral: ForceIntegral::new(),
@@ -287,6 +296,7 @@ impl Controller {
                 self.roi_target = stem.p_sb;
             }
         }
+        self.note_live_stem(&percept, frame.t_capture());
         self.latest = Some(percept);
         self.visible_stem_points = frame.stem().len() as u32;
         // Centre the pair index on the newest *measured* camera position rather than the one at
@@ -416,6 +426,7 @@ impl Controller {
             position_error: 0.0,
             alignment: 0.0,
             force_along_n_c: 0.0,
+            alignment_live: None,
             fault: None,
             last_transition: None,
             p_r,
@@ -463,9 +474,18 @@ impl Controller {
                 tel.position_error = grasp::projected_error(p_g, p_gd, n_c);
                 tel.alignment = angle_between(&y_g, &n_c);
                 tel.force_along_n_c = n_c.dot(&f);
+                // Issue 14: the stem as the camera shows it now — from a frame no older than
+                // the hold itself, so that a leaf passing in front of the stem for a frame or
+                // two does not restart the hold, and a stem lost for longer does.
+                let hold = self.cfg.coordination.precut_hold;
+                tel.alignment_live = self
+                    .s_live
+                    .filter(|(_, t_s)| self.t_frame.is_some_and(|tf| tf - t_s <= hold))
+                    .map(|(s_live, _)| angle_between(&y_g, &s_live));
                 let errors = PrecutErrors {
                     position: tel.position_error,
                     alignment: tel.alignment,
+                    alignment_live: tel.alignment_live.unwrap_or(f64::NAN),
                     force: libm::fabs(e_fg),
                     theta,
                     distance_over_r: distance - ca.r,
@@ -598,6 +618,13 @@ impl Controller {
             qd_c,
             qd_g,
             telemetry: tel,
+        }
+    }
+
+    /// Keeps the stem direction of a frame that shows a stem (issue 14). Bounded work: O(1).
+    pub(crate) fn note_live_stem(&mut self, percept: &Percept, t_capture: f64) {
+        if let Some(s) = percept.stem.as_ref().and_then(stem::live_direction) {
+            self.s_live = Some((s, t_capture));
         }
     }
 

@@ -95,6 +95,8 @@ pub struct PrecutErrors {
     pub position: f64,
     /// angle(y_g, n_c) [rad].
     pub alignment: f64,
+    /// angle(y_g, the newest frame's stem direction) [rad]; NaN without a stem in that frame.
+    pub alignment_live: f64,
     /// |e_fg| [N].
     pub force: f64,
     /// Centering angle θ [rad].
@@ -110,6 +112,7 @@ impl PrecutErrors {
     pub fn within_geometry(&self, c: &Coordination) -> bool {
         self.position < c.tol_position
             && self.alignment < c.tol_alignment
+            && self.alignment_live < c.tol_alignment_live
             && self.theta < c.tol_theta
             && self.distance_over_r < c.tol_distance
     }
@@ -118,6 +121,7 @@ impl PrecutErrors {
     pub fn within(&self, c: &Coordination) -> bool {
         self.position < c.tol_position
             && self.alignment < c.tol_alignment
+            && self.alignment_live < c.tol_alignment_live
             && self.force < c.tol_force
             && self.theta < c.tol_theta
             && self.distance_over_r < c.tol_distance
@@ -188,6 +192,11 @@ mod phase_tests {
         assert!(e.within(&c));
         e.force = f64::NAN;
         assert!(!e.within(&c));
+        e.force = 0.0;
+        e.alignment_live = f64::NAN;
+        assert!(!e.within(&c) && !e.within_geometry(&c));
+        e.alignment_live = c.tol_alignment_live;
+        assert!(!e.within_geometry(&c));
     }
 }
 

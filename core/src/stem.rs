@@ -42,6 +42,20 @@ pub struct StemModel {
     pub n_b: usize,
 }
 
+/// The stem's direction as one frame shows it, branch → crop: `mean(B) − mean(T)`, normalised.
+/// A difference of two means of the same frame's points, so an offset of every point (a
+/// translation error of the hand–eye calibration) does not move it. `None` when the two means
+/// coincide or are not finite. Bounded work: O(1).
+pub fn live_direction(m: &StemModel) -> Option<Vec3> {
+    let d = m.mean_b - m.mean_t;
+    let n = d.norm();
+    if n.is_finite() && n > 1e-6 {
+        Some(d / n)
+    } else {
+        None
+    }
+}
+
 /// Why the stem could not be modelled from this frame (the caller keeps its last estimate).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum StemError {
@@ -275,6 +289,48 @@ mod tests {
             if p.norm() > 0.1 {
                 return p / p.norm();
             }
+        }
+    }
+
+    /// The live direction of a straight (taut) stem against its closed form: the segment's
+    /// own direction, branch → crop, and unchanged (to rounding) when every point is offset
+    /// by the same vector, as a hand–eye translation error offsets them.
+    #[test]
+    fn live_direction_is_the_straight_stems_and_no_offset_moves_it() {
+        let mut rng = Rng(14);
+        for case in 0..2000 {
+            let dir = {
+                let d = Vec3::new(rng.range(-0.3, 0.3), rng.range(-0.3, 0.3), -1.0);
+                d / d.norm()
+            };
+            let p0 = Vec3::new(
+                rng.range(-0.5, 0.5),
+                rng.range(-0.5, 0.5),
+                rng.range(0.5, 1.0),
+            );
+            let len = rng.range(0.04, 0.12);
+            let n = 40 + rng.below(100);
+            let pts: Vec<Vec3> = (0..n)
+                .map(|k| p0 + dir * (len * (k as f64 + 0.5) / n as f64))
+                .collect();
+            let p_g = p0 + dir * (len + 0.02);
+            let m = estimate(&pts, p_g, 20).unwrap();
+            let s = live_direction(&m).unwrap();
+            assert!(angle(&s, &dir) < 1e-6, "case {case}: {}", angle(&s, &dir));
+            let delta = Vec3::new(
+                rng.range(-0.02, 0.02),
+                rng.range(-0.02, 0.02),
+                rng.range(-0.02, 0.02),
+            );
+            let moved: Vec<Vec3> = pts.iter().map(|p| p + delta).collect();
+            let m2 = estimate(&moved, p_g + delta, 20).unwrap();
+            let s2 = live_direction(&m2).unwrap();
+            // 1e-7: the test's acos resolves angles near 0 to ≈ 1.5e-8 only.
+            assert!(
+                angle(&s, &s2) < 1e-7,
+                "case {case}: offset moved it by {}",
+                angle(&s, &s2)
+            );
         }
     }
 

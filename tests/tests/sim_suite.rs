@@ -245,6 +245,9 @@ fn a_force_bias_that_fooled_the_criterion_no_longer_gives_a_false_success() {
     // No stretch check either: 1 m of slack is more than any stem here, so the old criterion
     // (the raw force alone) decides.
     old.force_channel.stretch_tolerance = 1.0;
+    // Nor the live stem check (a slack stem is not straight, so it would decline too): this
+    // test is about the force channel.
+    old.coordination.tol_alignment_live = core::f64::consts::PI;
     let (before, after) = std::thread::scope(|s| {
         let a = s.spawn(|| run_with(&old));
         let b = s.spawn(|| run_with(&config(&scene)));

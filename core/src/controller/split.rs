@@ -135,6 +135,7 @@ impl Controller {
                 self.roi_target = stem.p_sb;
             }
         }
+        self.note_live_stem(&percept, t_capture);
         self.latest = Some(percept);
         self.visible_stem_points = prep.n_stem;
         self.pairs.copy_from(&prep.pairs);

@@ -188,6 +188,7 @@ fn telemetry(f: &mut Flat, t: &Telemetry) {
         position_error,
         alignment,
         force_along_n_c,
+        alignment_live,
         fault,
         last_transition,
         p_r,
@@ -211,6 +212,7 @@ fn telemetry(f: &mut Flat, t: &Telemetry) {
     f.f64("position_error", *position_error);
     f.f64("alignment", *alignment);
     f.f64("force_along_n_c", *force_along_n_c);
+    f.opt_f64("alignment_live", *alignment_live);
     f.opt("fault", *fault, |f, x| self::fault(f, "fault", &x));
     f.opt("last_transition", *last_transition, |f, x| {
         f.scope("last_transition", |f| transition(f, &x))

@@ -77,6 +77,9 @@ pub struct Summary {
     pub final_position_error_m: Option<f64>,
     /// angle(y_g, n_c) at the end [deg].
     pub final_alignment_deg: Option<f64>,
+    /// angle(y_g, the stem direction the newest frame shows) at the end [deg] (the core's
+    /// `alignment_live`).
+    pub final_alignment_live_deg: Option<f64>,
     /// n_cᵀ f at the end [N].
     pub final_force_n: Option<f64>,
     pub desired_force_n: f64,

@@ -377,6 +377,8 @@ pub struct TaskSummary {
     /// Position error, alignment and n_cᵀf once the grasp direction is known (bimanual).
     pub final_position_error_m: Option<f64>,
     pub final_alignment_deg: Option<f64>,
+    /// The core's `alignment_live` [deg] of the last bimanual cycle that had one.
+    pub final_alignment_live_deg: Option<f64>,
     pub final_force_n: Option<f64>,
     pub desired_force_n: f64,
     /// Stem points of the first cycle with a frame, at the bimanual start, at the end.
@@ -431,6 +433,9 @@ impl TaskSummary {
         let g = |v: f64| grasp_known.then_some(v);
         self.final_position_error_m = g(tel.position_error);
         self.final_alignment_deg = g(tel.alignment.to_degrees());
+        if let Some(a) = tel.alignment_live {
+            self.final_alignment_live_deg = Some(a.to_degrees());
+        }
         self.final_force_n = g(tel.force_along_n_c);
         self.final_p_gd = tel.p_gd.map(|v| [v.x, v.y, v.z]);
         self.final_n_c = tel.n_c.map(|v| [v.x, v.y, v.z]);

@@ -69,6 +69,10 @@ pub struct BrainStep {
     pub stem_points: u32,
     pub position_error: Option<f64>,
     pub alignment: Option<f64>,
+    /// angle(y_g, the newest frame's stem direction) [rad] (bimanual; `None` without a stem),
+    /// and whether it is within the configuration's `tol_alignment_live`.
+    pub alignment_live: Option<f64>,
+    pub alignment_live_ok: Option<bool>,
     pub force: Option<f64>,
     /// Closest camera-arm/grasping-arm capsule pair [m] (None: not measured).
     pub arm_clearance: Option<f64>,
@@ -775,8 +779,13 @@ pub fn run(
     let sim_time = cycles as f64 * dt;
     let reason = reason.unwrap_or_else(|| {
         let why = if last_step.phase == "bimanual" {
+            let live = match last_step.alignment_live_ok {
+                Some(true) => "live stem alignment within tolerance",
+                Some(false) => "live stem alignment over tolerance",
+                None => "no stem seen within the hold",
+            };
             format!(
-                " (force window: {}, re-tare: {})",
+                " (force window: {}, re-tare: {}, {live})",
                 last_step.force_window, last_step.tare
             )
         } else {
@@ -805,6 +814,7 @@ pub fn run(
         },
         final_position_error_m: last_step.position_error,
         final_alignment_deg: last_step.alignment.map(f64::to_degrees),
+        final_alignment_live_deg: last_step.alignment_live.map(f64::to_degrees),
         final_force_n: last_step.force,
         desired_force_n: f_d,
         stem_torn: crop.torn,
