@@ -236,10 +236,14 @@ fn the_marker_check_catches_wrong_figures_and_bad_markers() {
     let dir = std::env::temp_dir().join(format!("precut-docs-figures-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     std::fs::write(dir.join("f.json"), r#"{"t": 28.97, "n": [1727]}"#).unwrap();
-    let (n, e) = check_page(&dir, "p", "28.97<!-- f.json#t --> and 1,727<!-- f.json#n.0 -->");
+    let (n, e) = check_page(
+        &dir,
+        "p",
+        "28.97<!-- f.json#t --> and 1,727<!-- f.json#n.0 -->",
+    );
     assert_eq!((n, e.len()), (2, 0), "{e:?}");
-    let (_, e) = check_page(&dir, "p", "29.0<!-- f.json#t -->");
-    assert!(e.len() == 1 && e[0].contains("the text says 29.0"), "{e:?}");
+    let (_, e) = check_page(&dir, "p", "29.1<!-- f.json#t -->");
+    assert!(e.len() == 1 && e[0].contains("the text says 29.1"), "{e:?}");
     let (_, e) = check_page(&dir, "p", "1<!-- f.json#missing -->");
     assert!(e.len() == 1 && e[0].contains("has no number at"), "{e:?}");
     let (_, e) = check_page(&dir, "p", "1<!-- nothere.json#t -->");
