@@ -78,11 +78,7 @@ fn finish_unit(result: anyhow::Result<()>) -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("precut: {e:#}");
-            if e.downcast_ref::<cli::BadInput>().is_some() {
-                ExitCode::from(2)
-            } else {
-                ExitCode::FAILURE
-            }
+            ExitCode::from(precut_host::error::exit_code(&e))
         }
     }
 }
@@ -154,7 +150,14 @@ fn main() -> ExitCode {
             }
         },
         Command::Sim(a) => cli::sim::main(&a),
-        Command::Record(a) => finish(cli::record::run(&a).map_err(|e| std::format!("{e:#}"))),
+        Command::Record(a) => match cli::record::run(&a) {
+            Ok((summary, line)) => {
+                let code = finish(Ok::<_, String>(summary));
+                eprintln!("{line}");
+                code
+            }
+            Err(e) => finish(Err(std::format!("{e:#}"))),
+        },
         Command::Verify(a) => cli::verify::main(&a),
     }
 }

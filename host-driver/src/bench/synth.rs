@@ -12,7 +12,7 @@ use precut_core::kinematics::ArmKinematics;
 use precut_core::Vec3;
 
 /// The paper's configuration (`fixtures/config/paper.json`), compiled in.
-pub const PAPER_CONFIG: &str = include_str!("../../../fixtures/config/paper.json");
+pub use crate::paper::CONFIG as PAPER_CONFIG;
 
 /// The paper's configuration, parsed and validated.
 pub fn paper_config() -> Config {

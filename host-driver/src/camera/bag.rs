@@ -83,10 +83,9 @@ pub fn read_bag(
     path: &Path,
     mut visit: impl FnMut(&BagMessage<'_>) -> Result<(), CameraError>,
 ) -> Result<BagSummary, CameraError> {
-    let file = std::fs::File::open(path).map_err(|e| CameraError::io(path, e))?;
-    let len = file.metadata().map_err(|e| CameraError::io(path, e))?.len();
+    let (inner, len) = super::open_buffered(path)?;
     let mut r = Reader {
-        inner: std::io::BufReader::with_capacity(1 << 16, file),
+        inner,
         pos: 0,
         len,
         path,
@@ -457,20 +456,7 @@ fn emit(
 mod tests {
     use super::*;
 
-    fn rec(fields: &[(&str, &[u8])], data: &[u8]) -> Vec<u8> {
-        let mut h = Vec::new();
-        for (n, v) in fields {
-            let f = [n.as_bytes(), b"=", v].concat();
-            h.extend_from_slice(&(f.len() as u32).to_le_bytes());
-            h.extend_from_slice(&f);
-        }
-        let mut out = Vec::new();
-        out.extend_from_slice(&(h.len() as u32).to_le_bytes());
-        out.extend_from_slice(&h);
-        out.extend_from_slice(&(data.len() as u32).to_le_bytes());
-        out.extend_from_slice(data);
-        out
-    }
+    use crate::camera::testutil::record as rec;
 
     fn tiny_bag(compression: &str) -> Vec<u8> {
         let mut inner_fields = Vec::new();

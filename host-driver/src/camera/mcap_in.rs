@@ -365,13 +365,8 @@ pub fn read_mcap(
     path: &Path,
     mut visit: impl FnMut(&McapMessage<'_>) -> Result<(), CameraError>,
 ) -> Result<McapSummary, CameraError> {
-    let file = std::fs::File::open(path).map_err(|e| CameraError::io(path, e))?;
-    let len = file.metadata().map_err(|e| CameraError::io(path, e))?.len();
-    let mut input = Input {
-        file: std::io::BufReader::with_capacity(1 << 16, file),
-        len,
-        path,
-    };
+    let (file, len) = super::open_buffered(path)?;
+    let mut input = Input { file, len, path };
     let mut buf = Vec::new();
     input.read_at(0, MAGIC.len() as u64, "the MCAP magic", &mut buf)?;
     if buf != MAGIC {

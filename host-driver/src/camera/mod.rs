@@ -1,5 +1,8 @@
 //! RealSense input: recordings in, librealsense-exact decimated point clouds out.
 //!
+//! Layer: may import `rtsetup` (its clock) and the bottom rooms (`error`, `paper`, `progress`);
+//! nothing above (no `rt`, `sim`, `cli`).
+//!
 //! Pipeline, one module per step:
 //! - [`bag`] (ROS1 `.bag`, librealsense ≤ 2.57) and [`db3`] (rosbag2 SQLite, ≥ 2.58) walk
 //!   the stored messages; [`wire`] decodes their bodies; [`recording`] interprets the
@@ -42,6 +45,16 @@ pub(crate) mod testutil;
 pub use error::CameraError;
 
 use serde::Serialize;
+
+/// Opens the recording at `path` for a sequential reader (bag, MCAP): buffered by 64 KiB, with
+/// its length [bytes]; the error names the file.
+pub(crate) fn open_buffered(
+    path: &std::path::Path,
+) -> Result<(std::io::BufReader<std::fs::File>, u64), CameraError> {
+    let file = std::fs::File::open(path).map_err(|e| CameraError::io(path, e))?;
+    let len = file.metadata().map_err(|e| CameraError::io(path, e))?.len();
+    Ok((std::io::BufReader::with_capacity(1 << 16, file), len))
+}
 
 /// librealsense's lens distortion models (`rs2_distortion`), by their librealsense names.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]

@@ -1378,27 +1378,7 @@ mod ros2 {
         }
     }
 
-    /// The rotation of a unit quaternion `(x, y, z, w)` (Hamilton, as ROS), row-major.
-    fn rot(q: [f64; 4]) -> [[f64; 3]; 3] {
-        let [x, y, z, w] = q;
-        [
-            [
-                1.0 - 2.0 * (y * y + z * z),
-                2.0 * (x * y - z * w),
-                2.0 * (x * z + y * w),
-            ],
-            [
-                2.0 * (x * y + z * w),
-                1.0 - 2.0 * (x * x + z * z),
-                2.0 * (y * z - x * w),
-            ],
-            [
-                2.0 * (x * z - y * w),
-                2.0 * (y * z + x * w),
-                1.0 - 2.0 * (x * x + y * y),
-            ],
-        ]
-    }
+    use crate::camera::world::rotation_of as rot;
 }
 
 #[cfg(test)]

@@ -11,7 +11,7 @@ use super::export::{intrinsics_json, remove_stale_outputs, OutFormat};
 use super::label::RedThreshold;
 use super::ply::to_ply;
 use super::CameraError;
-use crate::rt::rtsetup::MonoNs;
+use crate::rtsetup::MonoNs;
 use serde_json::{json, Value};
 use std::path::Path;
 use std::time::Duration;

@@ -73,7 +73,8 @@ pub struct BagBuilder {
     msgs: Vec<(usize, u64, Vec<u8>)>,
 }
 
-fn record(fields: &[(&str, &[u8])], data: &[u8]) -> Vec<u8> {
+/// One bag record: its header fields (`name=value`, each length-prefixed) and its data.
+pub fn record(fields: &[(&str, &[u8])], data: &[u8]) -> Vec<u8> {
     let mut h = Vec::new();
     for (n, v) in fields {
         let f = [n.as_bytes(), b"=", v].concat();

@@ -42,25 +42,8 @@ impl CameraPose {
                 if n < 1e-9 {
                     return Err("camera pose: the quaternion is zero".into());
                 }
-                let (x, y, z, w) = (v[3] / n, v[4] / n, v[5] / n, v[6] / n);
                 Ok(CameraPose {
-                    rotation: [
-                        [
-                            1.0 - 2.0 * (y * y + z * z),
-                            2.0 * (x * y - z * w),
-                            2.0 * (x * z + y * w),
-                        ],
-                        [
-                            2.0 * (x * y + z * w),
-                            1.0 - 2.0 * (x * x + z * z),
-                            2.0 * (y * z - x * w),
-                        ],
-                        [
-                            2.0 * (x * z - y * w),
-                            2.0 * (y * z + x * w),
-                            1.0 - 2.0 * (x * x + y * y),
-                        ],
-                    ],
+                    rotation: rotation_of([v[3] / n, v[4] / n, v[5] / n, v[6] / n]),
                     translation: [v[0], v[1], v[2]],
                 })
             }
@@ -100,6 +83,28 @@ impl CameraPose {
             r[2][0] * p[0] + r[2][1] * p[1] + r[2][2] * p[2] + t[2],
         ]
     }
+}
+
+/// The rotation of a unit quaternion `(x, y, z, w)` (Hamilton, as ROS), row-major.
+pub fn rotation_of(q: [f64; 4]) -> [[f64; 3]; 3] {
+    let [x, y, z, w] = q;
+    [
+        [
+            1.0 - 2.0 * (y * y + z * z),
+            2.0 * (x * y - z * w),
+            2.0 * (x * z + y * w),
+        ],
+        [
+            2.0 * (x * y + z * w),
+            1.0 - 2.0 * (x * x + z * z),
+            2.0 * (y * z - x * w),
+        ],
+        [
+            2.0 * (x * z - y * w),
+            2.0 * (y * z + x * w),
+            1.0 - 2.0 * (x * x + y * y),
+        ],
+    ]
 }
 
 /// The valid points (z > 0) of a labelled vertex buffer in the world frame, with their stem

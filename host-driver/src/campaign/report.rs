@@ -14,7 +14,6 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{anyhow, Context, Result};
 use plotters::prelude::*;
-use plotters::style::FontStyle;
 use serde::Serialize;
 
 use super::plan::{self, Perturbation, Task, FACTORS, JOINT, NOMINAL};
@@ -504,20 +503,6 @@ pub fn markdown(r: &Report) -> String {
     s
 }
 
-static FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
-
-fn register_font() -> Result<()> {
-    static ONCE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-    let ok = *ONCE.get_or_init(|| {
-        plotters::style::register_font("sans-serif", FontStyle::Normal, FONT).is_ok()
-    });
-    if ok {
-        Ok(())
-    } else {
-        Err(anyhow!("the bundled font DejaVuSans.ttf cannot be loaded"))
-    }
-}
-
 fn perr<E: std::fmt::Debug>(e: E) -> anyhow::Error {
     anyhow!("plotting: {e:?}")
 }
@@ -649,7 +634,7 @@ pub fn write(dir: &Path) -> Result<(Report, Vec<PathBuf>)> {
         &dir.join("report.md"),
         markdown(&report).as_bytes(),
     )?;
-    register_font()?;
+    crate::report::figures::register_font()?;
     let plots = dir.join("plots");
     std::fs::create_dir_all(&plots)
         .with_context(|| format!("cannot create {}", plots.display()))?;

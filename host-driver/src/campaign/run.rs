@@ -37,7 +37,7 @@ pub struct TaskResult {
     pub level: Option<f64>,
     pub perturbation: Perturbation,
     /// The task's hardware profile (absent: `ideal`).
-    #[serde(default, skip_serializing_if = "is_ideal")]
+    #[serde(default, skip_serializing_if = "super::plan::is_ideal")]
     pub hardware: crate::sim::scene::Hardware,
     /// Whether the run reached the pre-cut state.
     pub reached_precut: bool,
@@ -50,10 +50,6 @@ pub struct TaskResult {
     pub crashed: bool,
     /// The simulator's summary without its wall-clock fields (`null` when crashed).
     pub summary: Option<serde_json::Value>,
-}
-
-fn is_ideal(h: &crate::sim::scene::Hardware) -> bool {
-    *h == crate::sim::scene::Hardware::Ideal
 }
 
 /// Prefix of the reason of a crashed task.
@@ -482,40 +478,8 @@ pub fn write_atomic(tmp: &Path, path: &Path, bytes: &[u8]) -> Result<()> {
     std::fs::rename(&t, path).with_context(|| format!("cannot write {}", path.display()))
 }
 
-/// Stderr progress bar (only drawn when asked, i.e. on a terminal).
-struct Progress {
-    on: bool,
-    total: usize,
-    done: usize,
-    failed: usize,
-    start: Instant,
-}
-
-impl Progress {
-    fn draw(&self) {
-        if !self.on || self.total == 0 {
-            return;
-        }
-        let x = self.done as f64 / self.total as f64;
-        let n = (x * 30.0).round() as usize;
-        let el = self.start.elapsed().as_secs_f64();
-        let eta = if self.done > 0 {
-            el / self.done as f64 * (self.total - self.done) as f64
-        } else {
-            f64::NAN
-        };
-        eprint!(
-            "\r[{}{}] {}/{} done, {} failed, {:.0} s elapsed, ETA {:.0} s   ",
-            "#".repeat(n.min(30)),
-            " ".repeat(30 - n.min(30)),
-            self.done,
-            self.total,
-            self.failed,
-            el,
-            eta
-        );
-    }
-}
+/// The bar of a campaign run: tasks done of this run's, failed ones in its message.
+const PROGRESS_TEMPLATE: &str = "[{bar:30}] {pos}/{len} done, {msg}, {elapsed} elapsed, ETA {eta}";
 
 /// Runs the tasks of `plan_path` (the shard's, not yet done) into `dir` with `runner`.
 ///
@@ -529,7 +493,7 @@ pub fn run_plan(
     opts: &RunOptions,
     stop: &AtomicBool,
 ) -> Result<RunStats> {
-    let (bytes, tasks) = plan::read_plan(plan_path).map_err(crate::cli::BadInput)?;
+    let (bytes, tasks) = plan::read_plan(plan_path).map_err(crate::error::BadInput)?;
     run_tasks(&bytes, &tasks, dir, runner, opts, stop)
 }
 
@@ -565,13 +529,14 @@ pub fn run_tasks(
         already_done: mine.len() - todo.len(),
         ..RunStats::default()
     });
-    let progress = Mutex::new(Progress {
-        on: opts.progress,
-        total: todo.len(),
-        done: 0,
-        failed: 0,
-        start,
-    });
+    // Drawn only when asked (stderr is a terminal); hidden, it writes nothing.
+    let progress = crate::progress::bar(
+        todo.len() as u64,
+        PROGRESS_TEMPLATE,
+        opts.progress && !todo.is_empty(),
+    );
+    progress.set_message("0 failed");
+    let failed_so_far = AtomicUsize::new(0);
     let next = AtomicUsize::new(0);
     let error: Mutex<Option<anyhow::Error>> = Mutex::new(None);
     let failed_hard = AtomicBool::new(false);
@@ -623,19 +588,17 @@ pub fn run_tasks(
             s.failed += usize::from(!result.reached_precut);
             s.crashed += usize::from(result.crashed);
         }
-        let mut p = progress.lock().unwrap_or_else(|p| p.into_inner());
-        p.done += 1;
-        p.failed += usize::from(!result.reached_precut);
-        p.draw();
+        let failed = failed_so_far.fetch_add(usize::from(!result.reached_precut), Ordering::SeqCst)
+            + usize::from(!result.reached_precut);
+        progress.set_message(format!("{failed} failed"));
+        progress.inc(1);
     };
     std::thread::scope(|s| {
         for _ in 0..jobs {
             s.spawn(worker);
         }
     });
-    if opts.progress && !todo.is_empty() {
-        eprintln!();
-    }
+    progress.finish_and_clear();
     if let Some(e) = error.into_inner().unwrap_or_else(|p| p.into_inner()) {
         return Err(e);
     }
@@ -675,8 +638,8 @@ pub fn simulate_task(task: &Task) -> Result<TaskResult> {
     }
     let mut scene = Scene::load(&task.scene)?;
     scene.hardware = task.hardware;
-    let cfg = crate::cli::sim::config_for(&scene, None)?;
-    let out = crate::cli::sim::simulate(
+    let cfg = crate::sim::config_for(&scene, None)?;
+    let out = crate::sim::simulate(
         &scene,
         &cfg,
         crate::sim::runner::Options {

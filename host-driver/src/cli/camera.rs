@@ -159,6 +159,12 @@ pub fn run(args: CameraArgs) -> Result<()> {
                 eprintln!("warning: {w}");
             }
             super::print_json(&s)?;
+            eprintln!(
+                "camera decimate: {} frames of {}: {}",
+                s.frames,
+                a.input.display(),
+                super::sim::folder(&s.out_dir)
+            );
         }
         CameraCommand::Stream(a) => {
             let bad = |m: String| anyhow::Error::new(super::BadInput(m));
@@ -195,6 +201,12 @@ pub fn run(args: CameraArgs) -> Result<()> {
                 _ => anyhow::Error::new(e),
             })?;
             super::print_json(&v)?;
+            eprintln!(
+                "camera stream: {} frames at {:.1} fps: {} (stream.json)",
+                v["frames"],
+                v["fps"].as_f64().unwrap_or(f64::NAN),
+                super::sim::folder(&a.out)
+            );
         }
     }
     Ok(())

@@ -9,7 +9,7 @@
 //! Exit codes: 0 done, 2 bad input (nothing written), 130 `run` interrupted (rerun to go on),
 //! 1 any other failure.
 
-use std::io::{IsTerminal as _, Read as _, Write as _};
+use std::io::{Read as _, Write as _};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::atomic::AtomicBool;
@@ -172,11 +172,7 @@ fn finish(r: Result<()>) -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
-            if e.downcast_ref::<BadInput>().is_some() {
-                ExitCode::from(2)
-            } else {
-                ExitCode::FAILURE
-            }
+            ExitCode::from(crate::error::exit_code(&e))
         }
     }
 }
@@ -222,13 +218,21 @@ pub fn plan_cmd(a: &PlanArgs) -> Result<()> {
         .unwrap_or(Path::new("."));
     run::write_atomic(parent, &a.out, plan::plan_text(&tasks).as_bytes())?;
     let count = |f: &str| tasks.iter().filter(|t| t.factor == f).count();
+    let (nominal, joint) = (count(plan::NOMINAL), count(plan::JOINT));
     crate::cli::print_json(&serde_json::json!({
         "plan": a.out.display().to_string(),
         "tasks": tasks.len(),
-        "nominal": count(plan::NOMINAL),
-        "joint": count(plan::JOINT),
-        "sweeps": tasks.len() - count(plan::NOMINAL) - count(plan::JOINT),
-    }))
+        "nominal": nominal,
+        "joint": joint,
+        "sweeps": tasks.len() - nominal - joint,
+    }))?;
+    eprintln!(
+        "campaign plan: {} tasks ({nominal} nominal, {joint} joint, {} sweeps): {}",
+        tasks.len(),
+        tasks.len() - nominal - joint,
+        a.out.display()
+    );
+    Ok(())
 }
 
 /// `run`: exit 0 when the shard is complete, 130 when interrupted.
@@ -240,6 +244,7 @@ pub fn run_cmd(a: &RunArgs) -> ExitCode {
                 eprintln!("error: {e:#}");
                 return ExitCode::FAILURE;
             }
+            eprintln!("{}", told_run(&stats, &a.out));
             if stats.interrupted {
                 eprintln!(
                     "interrupted: {} task(s) of this shard without a result; run the same command again to finish",
@@ -252,6 +257,22 @@ pub fn run_cmd(a: &RunArgs) -> ExitCode {
         }
         Err(e) => finish(Err(e)),
     }
+}
+
+/// The line `campaign run` prints on stderr: what this run did and where the results are,
+/// e.g. `campaign run: 40 tasks ran (3 failed, 0 crashed), 0 already done, 0 remaining, in
+/// 95.1 s: out/campaign/ (results/, timing/)`.
+pub fn told_run(s: &run::RunStats, dir: &Path) -> String {
+    format!(
+        "campaign run: {} tasks ran ({} failed, {} crashed), {} already done, {} remaining, in {:.1} s: {} (results/, timing/)",
+        s.ran,
+        s.failed,
+        s.crashed,
+        s.already_done,
+        s.remaining,
+        s.wall_time_s,
+        super::sim::folder(dir)
+    )
 }
 
 fn run_inner(a: &RunArgs) -> Result<run::RunStats> {
@@ -314,7 +335,7 @@ fn run_inner(a: &RunArgs) -> Result<run::RunStats> {
     let opts = RunOptions {
         jobs,
         shard,
-        progress: std::io::stderr().is_terminal(),
+        progress: crate::progress::on_terminal(),
         executor: "local".into(),
     };
     run::run_tasks(&bytes, &tasks, &a.out, &runner, &opts, &stop)
@@ -397,6 +418,19 @@ pub fn report_cmd(a: &ReportArgs) -> Result<()> {
             a.dir.display()
         )));
     }
-    let (r, _plots) = report::write(&a.dir).map_err(|e| anyhow!("{e:#}"))?;
-    crate::cli::print_json(&r)
+    let (r, plots) = report::write(&a.dir).map_err(|e| anyhow!("{e:#}"))?;
+    crate::cli::print_json(&r)?;
+    let rate = match r.success_rate {
+        Some(x) => format!("{:.1} % succeeded", x * 100.0),
+        None => "no success rate".to_string(),
+    };
+    eprintln!(
+        "campaign report: {} tasks with a result, {} succeeded ({rate}), {} missing: {} (report.json, report.md, {} plots in plots/)",
+        r.tasks,
+        r.succeeded,
+        r.missing,
+        super::sim::folder(&a.dir),
+        plots.len()
+    );
+    Ok(())
 }

@@ -23,10 +23,9 @@ use precut_core::safety::Arm;
 use precut_core::Vec3;
 use serde_json::{json, Value};
 
-use super::kinematics::{load_config, parse_vec6, KinematicsError};
+use super::kinematics::{config_or_paper, parse_vec6, KinematicsError};
 
 /// The paper's configuration, the default.
-const PAPER_CONFIG: &str = include_str!("../../../fixtures/config/paper.json");
 
 /// Arguments of `precut clearance`.
 #[derive(Clone, Debug, clap::Args)]
@@ -115,21 +114,14 @@ pub fn clearance(cfg: &Config, q_c: &[f64; 6], q_g: &[f64; 6]) -> Value {
 pub fn run(args: &Args) -> Result<Value, KinematicsError> {
     let q_c = parse_vec6("q-camera", &args.q_camera)?;
     let q_g = parse_vec6("q-grasp", &args.q_grasp)?;
-    let cfg = match &args.config {
-        Some(path) => load_config(path)?,
-        None => Config::from_json(PAPER_CONFIG.as_bytes()).map_err(|e| {
-            KinematicsError::ConfigInvalid {
-                path: PathBuf::from("fixtures/config/paper.json (built in)"),
-                message: e.to_string(),
-            }
-        })?,
-    };
+    let cfg = config_or_paper(args.config.as_deref())?;
     Ok(clearance(&cfg, &q_c, &q_g))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::paper::CONFIG as PAPER_CONFIG;
     use precut_core::clearance::segment_closest;
 
     fn v3(v: &Value) -> Vec3 {

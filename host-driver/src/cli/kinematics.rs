@@ -16,7 +16,7 @@ use precut_core::kinematics::{dls_solve, ArmKinematics};
 use serde_json::{json, Value};
 
 /// The paper's configuration, the default for the DLS parameters.
-const PAPER_CONFIG: &str = include_str!("../../../fixtures/config/paper.json");
+use crate::paper::CONFIG as PAPER_CONFIG;
 
 /// Which arm's mount (base pose and flange→tool transform) to use.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -99,6 +99,19 @@ pub fn parse_vec6(what: &'static str, text: &str) -> Result<[f64; 6], Kinematics
     Ok(out)
 }
 
+/// `--config FILE` ([`load_config`]) or, without it, the paper's built-in configuration.
+pub fn config_or_paper(path: Option<&Path>) -> Result<Config, KinematicsError> {
+    match path {
+        Some(path) => load_config(path),
+        None => {
+            Config::from_json(PAPER_CONFIG.as_bytes()).map_err(|e| KinematicsError::ConfigInvalid {
+                path: PathBuf::from("fixtures/config/paper.json (built in)"),
+                message: e.to_string(),
+            })
+        }
+    }
+}
+
 /// Reads and validates a configuration file.
 pub fn load_config(path: &Path) -> Result<Config, KinematicsError> {
     let bytes = std::fs::read(path).map_err(|source| KinematicsError::ConfigRead {
@@ -149,15 +162,7 @@ pub fn run(args: &Args) -> Result<Value, KinematicsError> {
         .as_deref()
         .map(|t| parse_vec6("twist", t))
         .transpose()?;
-    let cfg = match &args.config {
-        Some(path) => load_config(path)?,
-        None => Config::from_json(PAPER_CONFIG.as_bytes()).map_err(|e| {
-            KinematicsError::ConfigInvalid {
-                path: PathBuf::from("fixtures/config/paper.json (built in)"),
-                message: e.to_string(),
-            }
-        })?,
-    };
+    let cfg = config_or_paper(args.config.as_deref())?;
     let mount = args.arm.map(|a| match a {
         ArmArg::Camera => cfg.arms.camera,
         ArmArg::Grasp => cfg.arms.grasp,

@@ -1,5 +1,7 @@
 //! One module per `precut` subcommand: parse the arguments, call one library function, return
 //! or print the JSON.
+//!
+//! Layer: the top; may import every room. No room imports `cli`.
 
 pub mod bench;
 pub mod camera;
@@ -17,10 +19,7 @@ pub mod sim;
 pub mod ur_check;
 pub mod verify;
 
-/// An error in the user's input: the binary exits with code 2.
-#[derive(Debug, thiserror::Error)]
-#[error("{0}")]
-pub struct BadInput(pub String);
+pub use crate::error::BadInput;
 
 /// Prints `v` as pretty JSON on stdout. A closed pipe (`precut … | head`) ends the output
 /// quietly instead of panicking the way `println!` does.

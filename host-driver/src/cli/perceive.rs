@@ -22,7 +22,7 @@ use std::path::{Path, PathBuf};
 pub const DEFAULT_CONFIG: &str = "fixtures/config/paper.json";
 
 /// The paper's configuration compiled in: the default when no file is found.
-const PAPER_CONFIG: &str = include_str!("../../../fixtures/config/paper.json");
+use crate::paper::CONFIG as PAPER_CONFIG;
 
 /// Stack for the worker thread: [`Frame`] is ≈ 1.1 MB and the perception scratch holds
 /// per-frame buffers too; building them (even to box them) may go through the stack in

@@ -9,9 +9,7 @@ use std::path::PathBuf;
 use anyhow::{bail, Result};
 use serde_json::{json, Value};
 
-use crate::cli::sim::config_for;
 use crate::golden::{self, Compression, NoProbe, RecordOptions};
-use crate::sim::scene::Scene;
 
 /// Arguments of `precut record`.
 #[derive(Clone, Debug, clap::Args)]
@@ -52,18 +50,15 @@ pub struct Args {
     pub inject_at: f64,
 }
 
-/// The whole subcommand: the JSON summary, or the error (exit 2).
-pub fn run(args: &Args) -> Result<Value> {
-    let mut scene = Scene::load(&args.scene)?;
-    if let Some(h) = &args.hardware {
-        scene.hardware = crate::sim::scene::Hardware::parse(h)?;
-    }
-    let cfg = config_for(&scene, args.config.as_deref())?;
-    if let Some(d) = args.duration {
-        if !(d.is_finite() && d > 0.0 && d <= 3600.0) {
-            bail!("--duration must be in (0, 3600] s, got {d}");
-        }
-    }
+/// The whole subcommand: the JSON summary and the line for stderr ([`told`]), or the error
+/// (exit 2).
+pub fn run(args: &Args) -> Result<(Value, String)> {
+    let (scene, cfg) = super::sim::scene_and_config(
+        &args.scene,
+        args.hardware.as_deref(),
+        args.config.as_deref(),
+        args.duration,
+    )?;
     if !(1..=3).contains(&args.format) {
         bail!("--format must be 1, 2 or 3, got {}", args.format);
     }
@@ -103,8 +98,15 @@ pub fn run(args: &Args) -> Result<Value> {
             }
         },
     };
-    let r = golden::record(&scene, &cfg, &args.out, opts, &mut NoProbe)?;
-    Ok(json!({
+    let bar = crate::progress::sim_bar("precut record");
+    let progress = bar.as_ref().map(crate::progress::share_callback);
+    let r = golden::record_with_progress(&scene, &cfg, &args.out, opts, &mut NoProbe, progress);
+    if let Some(pb) = &bar {
+        pb.finish_and_clear();
+    }
+    let r = r?;
+    let line = told(&r);
+    let v = json!({
         "out": r.path.display().to_string(),
         "scene": r.summary.scene,
         "seed": r.summary.seed,
@@ -118,5 +120,20 @@ pub fn run(args: &Args) -> Result<Value> {
         "reached_precut": r.summary.reached_precut,
         "reason": r.summary.reason,
         "inject": args.inject,
-    }))
+    });
+    Ok((v, line))
+}
+
+/// The line `precut record` prints on stderr: where the trace is, what it holds and how the
+/// run went, e.g. `trace written: out/mockup.trace (1727 frames, 29745 cycles, 10491230
+/// bytes); pre-cut reached at 28.97 s (bimanual from 10.44 s)`.
+pub fn told(r: &golden::Recorded) -> String {
+    format!(
+        "trace written: {} ({} frames, {} cycles, {} bytes); {}",
+        r.path.display(),
+        r.frames,
+        r.cycles,
+        r.bytes,
+        super::sim::outcome(&r.summary)
+    )
 }

@@ -30,7 +30,7 @@ use std::path::PathBuf;
 
 /// The paper's configuration compiled in: the default when no file is found (as `precut
 /// perceive`).
-const PAPER_CONFIG: &str = include_str!("../../../fixtures/config/paper.json");
+use crate::paper::CONFIG as PAPER_CONFIG;
 
 /// The arguments of `precut replay`.
 #[derive(Debug, clap::Args)]

@@ -12,9 +12,9 @@ use clap::Args;
 use super::BadInput;
 use crate::rt::r#loop::{self, ArmEndpoint, RunParams};
 use crate::rt::recorder::RecordSpec;
-use crate::rt::rtsetup::RtRequest;
 use crate::rt::simworld;
 use crate::rt::source;
+use crate::rtsetup::RtRequest;
 use crate::sim::scene::Scene;
 use crate::ur::port;
 
@@ -307,6 +307,9 @@ pub fn run(a: RunArgs) -> anyhow::Result<RunResult> {
     if let Some(d) = &out.summary.fault_detail {
         eprintln!("precut run: stopped both arms: {d}");
     }
+    if let Some(line) = told(&a, &out.summary) {
+        eprintln!("{line}");
+    }
     Ok(RunResult {
         summary: match &sim_summary {
             Some(s) => serde_json::to_value(s)?,
@@ -314,4 +317,46 @@ pub fn run(a: RunArgs) -> anyhow::Result<RunResult> {
         },
         exit_code: out.exit_code,
     })
+}
+
+/// The line `precut run` prints on stderr when it wrote files (`--stats`, `--record`,
+/// `--mcap`): how the run ended and what each file holds, e.g. `precut run: pre-cut reached
+/// after 31.20 s; wrote run.trace (trace: 1727 frames, 29745 cycles, 10491230 bytes), stats.json
+/// (stats)`. `None` when the run wrote no file.
+pub fn told(a: &RunArgs, s: &r#loop::RunSummary) -> Option<String> {
+    let mut files = Vec::new();
+    if let Some(path) = &a.record {
+        files.push(match (&s.record, &s.record_error) {
+            (Some(r), _) => {
+                let cut = match &r.truncated {
+                    Some(t) => format!(", ends at cycle {}: {}", t.cycle, t.why),
+                    None => String::new(),
+                };
+                format!(
+                    "{} (trace: {} frames, {} cycles, {} bytes{cut})",
+                    r.path, r.frames, r.cycles, r.bytes
+                )
+            }
+            (None, Some(e)) => format!("no trace at {} ({e})", path.display()),
+            (None, None) => format!("no trace at {}", path.display()),
+        });
+    }
+    if let Some(path) = &a.mcap {
+        files.push(match &s.mcap {
+            Some(m) => format!("{} (MCAP: {} bytes)", path.display(), m.written.bytes),
+            None => format!("no MCAP at {}", path.display()),
+        });
+    }
+    if let Some(path) = &a.stats {
+        files.push(format!("{} (stats)", path.display()));
+    }
+    if files.is_empty() {
+        return None;
+    }
+    let how = match (&s.fault, s.reached_precut) {
+        (None, true) => format!("pre-cut reached after {:.2} s", s.duration_s),
+        (Some(f), _) => format!("stopped ({f}) after {:.2} s", s.duration_s),
+        (None, false) => format!("pre-cut state not reached after {:.2} s", s.duration_s),
+    };
+    Some(format!("precut run: {how}; wrote {}", files.join(", ")))
 }

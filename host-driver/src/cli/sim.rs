@@ -6,7 +6,6 @@
 //! `out/sim-<scene>/`) and prints the summary on stdout. Exit code 0 when the pre-cut state is
 //! reached, 1 when not (the summary says why), 2 on bad input (nothing written then).
 
-use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
@@ -14,11 +13,11 @@ use precut_core::config::Config;
 
 use crate::report::{figures, summary::Summary, trace};
 use crate::sim::core_brain::CoreBrain;
+use crate::sim::entry::on_sim_thread;
 use crate::sim::runner::{self, Options, Outcome};
 use crate::sim::scene::Scene;
 
-/// The paper's configuration: the controller's default parameters.
-pub const PAPER_CONFIG: &str = include_str!("../../../fixtures/config/paper.json");
+pub use crate::sim::entry::{config_for, simulate, PAPER_CONFIG};
 
 /// Arguments of `precut sim`.
 #[derive(Clone, Debug, clap::Args)]
@@ -65,20 +64,21 @@ pub struct Args {
 #[derive(Debug)]
 pub struct BadInput(pub anyhow::Error);
 
-/// `main`'s arm: prints the summary (exit 0 reached, 1 not) or the error (exit 2).
+/// `main`'s arm: prints the summary on stdout and one line on stderr ([`told`]); exit 0
+/// reached, 1 not, or the error (exit 2).
 pub fn main(args: &Args) -> std::process::ExitCode {
     use std::io::Write;
     match run(args) {
-        Ok(summary) => {
+        Ok((summary, written)) => {
             let text = summary.to_json();
             if let Err(e) = std::io::stdout().lock().write_all(text.as_bytes()) {
                 eprintln!("error: cannot write the summary: {e}");
                 return std::process::ExitCode::from(2);
             }
+            eprintln!("{}", told(&summary, &written));
             if summary.reached_precut {
                 std::process::ExitCode::SUCCESS
             } else {
-                eprintln!("pre-cut state not reached: {}", summary.reason);
                 std::process::ExitCode::from(1)
             }
         }
@@ -89,47 +89,6 @@ pub fn main(args: &Args) -> std::process::ExitCode {
     }
 }
 
-/// The controller configuration for `scene`: `--config` or the paper's, with the scene's arms.
-pub fn config_for(scene: &Scene, path: Option<&Path>) -> Result<Config> {
-    let text = match path {
-        Some(p) => {
-            std::fs::read(p).with_context(|| format!("cannot read config {}", p.display()))?
-        }
-        None => PAPER_CONFIG.as_bytes().to_vec(),
-    };
-    let mut cfg = Config::from_json(&text).map_err(|e| anyhow::anyhow!("config: {e}"))?;
-    cfg.arms = scene.arms;
-    cfg.validate()
-        .map_err(|e| anyhow::anyhow!("config with the scene's arms: {e}"))?;
-    Ok(cfg)
-}
-
-/// Runs one scene with the core controller. `progress`: draw a bar on stderr.
-///
-/// Runs on its own thread with a large stack: the core's `Controller` holds its buffers inline
-/// (a few MB) and is built by value before it is boxed.
-pub fn simulate(scene: &Scene, cfg: &Config, opts: Options) -> Result<Outcome> {
-    std::thread::scope(|s| {
-        let h = std::thread::Builder::new()
-            .name("precut-sim".into())
-            .stack_size(SIM_STACK)
-            .spawn_scoped(s, move || {
-                let mut brain = CoreBrain::new(cfg, &scene.p_r0)?;
-                runner::run(
-                    scene,
-                    cfg.joint_space.dt,
-                    cfg.camera_arm.r,
-                    cfg.grasp_arm.f_d,
-                    &mut brain,
-                    opts,
-                )
-            })
-            .context("cannot start the simulation thread")?;
-        h.join()
-            .map_err(|_| anyhow::anyhow!("the simulation thread panicked"))?
-    })
-}
-
 /// [`simulate`] with the run also written to `sink` (`--mcap`); returns the outcome and the
 /// number of frames the controller ingested (the clouds written).
 pub fn simulate_mcap(
@@ -138,51 +97,90 @@ pub fn simulate_mcap(
     opts: Options,
     sink: &crate::foxglove::McapSink,
 ) -> Result<(Outcome, u64)> {
-    std::thread::scope(|s| {
-        let h = std::thread::Builder::new()
-            .name("precut-sim".into())
-            .stack_size(SIM_STACK)
-            .spawn_scoped(s, move || {
-                let core = CoreBrain::new(cfg, &scene.p_r0)?;
-                let mut brain = crate::foxglove::sim::McapBrain::new(core, sink);
-                let out = runner::run(
-                    scene,
-                    cfg.joint_space.dt,
-                    cfg.camera_arm.r,
-                    cfg.grasp_arm.f_d,
-                    &mut brain,
-                    opts,
-                )?;
-                Ok((out, brain.frames))
-            })
-            .context("cannot start the simulation thread")?;
-        h.join()
-            .map_err(|_| anyhow::anyhow!("the simulation thread panicked"))?
+    on_sim_thread(move || {
+        let core = CoreBrain::new(cfg, &scene.p_r0)?;
+        let mut brain = crate::foxglove::sim::McapBrain::new(core, sink);
+        let out = runner::run(
+            scene,
+            cfg.joint_space.dt,
+            cfg.camera_arm.r,
+            cfg.grasp_arm.f_d,
+            &mut brain,
+            opts,
+        )?;
+        Ok((out, brain.frames))
     })
 }
 
-/// Stack of the simulation thread [bytes]: room for the controller built by value.
-const SIM_STACK: usize = 256 << 20;
+/// What a run of `precut sim` wrote into its folder.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Written {
+    /// The `--out` folder.
+    pub dir: PathBuf,
+    /// Figures written (0 with `--no-plots`).
+    pub figures: usize,
+    /// `mcap.json` was written (`--mcap`).
+    pub mcap_json: bool,
+}
 
-/// Writes trace.csv, summary.json and (unless `plots` is false) the figures into `dir`.
-pub fn write_outputs(dir: &Path, out: &Outcome, cfg: &Config, plots: bool) -> Result<()> {
+/// The one line `precut sim` prints on stderr: whether and when the pre-cut state was reached
+/// (or why not) and where the files are, e.g. `pre-cut reached at 28.97 s (bimanual from
+/// 10.44 s): out/sim-mockup-vine/ (trace.csv, summary.json, 7 figures)`.
+pub fn told(s: &Summary, w: &Written) -> String {
+    let what = outcome(s);
+    let mut files = vec!["trace.csv".to_string(), "summary.json".to_string()];
+    match w.figures {
+        0 => {}
+        1 => files.push("1 figure".to_string()),
+        n => files.push(format!("{n} figures")),
+    }
+    if w.mcap_json {
+        files.push("mcap.json".to_string());
+    }
+    format!("{what}: {} ({})", folder(&w.dir), files.join(", "))
+}
+
+/// Whether and when a simulated run reached the pre-cut state, or why not: `pre-cut reached at
+/// 28.97 s (bimanual from 10.44 s)` or `pre-cut state not reached: REASON`.
+pub fn outcome(s: &Summary) -> String {
+    match (s.reached_precut, s.precut_time_s, s.bimanual_start_s) {
+        (true, Some(t), Some(b)) => format!("pre-cut reached at {t:.2} s (bimanual from {b:.2} s)"),
+        (true, Some(t), None) => format!("pre-cut reached at {t:.2} s"),
+        (true, None, _) => "pre-cut reached".to_string(),
+        (false, ..) => format!("pre-cut state not reached: {}", s.reason),
+    }
+}
+
+/// `dir` as a folder: its path with one trailing `/`.
+pub fn folder(dir: &Path) -> String {
+    let d = dir.display().to_string();
+    if d.ends_with('/') {
+        d
+    } else {
+        d + "/"
+    }
+}
+
+/// Writes trace.csv, summary.json and (unless `plots` is false) the figures into `dir`;
+/// returns the number of figures written.
+pub fn write_outputs(dir: &Path, out: &Outcome, cfg: &Config, plots: bool) -> Result<usize> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let mut csv = Vec::with_capacity(out.rows.len() * 160);
     trace::write(&mut csv, &out.rows).context("trace.csv")?;
     write_atomic(&dir.join("trace.csv"), &csv)?;
     write_atomic(&dir.join("summary.json"), out.summary.to_json().as_bytes())?;
-    if plots {
-        figures::write_all(
-            dir,
-            &out.rows,
-            cfg.camera_arm.r,
-            cfg.grasp_arm.f_d,
-            out.summary.bimanual_start_s,
-            &out.views,
-            &out.free_view,
-        )?;
+    if !plots {
+        return Ok(0);
     }
-    Ok(())
+    figures::write_all(
+        dir,
+        &out.rows,
+        cfg.camera_arm.r,
+        cfg.grasp_arm.f_d,
+        out.summary.bimanual_start_s,
+        &out.views,
+        &out.free_view,
+    )
 }
 
 /// Writes `path` through a temporary file and a rename, so that no half-written file stays.
@@ -193,37 +191,37 @@ fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     Ok(())
 }
 
-fn progress_bar() -> Option<Box<dyn FnMut(f64) + Send>> {
-    if !std::io::stderr().is_terminal() {
-        return None;
+/// The scene (`--scene`, with `--hardware`) and its controller configuration (`--config`),
+/// with `--duration` checked: what `precut sim` and `precut record` both start from.
+pub fn scene_and_config(
+    scene: &str,
+    hardware: Option<&str>,
+    config: Option<&Path>,
+    duration: Option<f64>,
+) -> Result<(Scene, Config)> {
+    let mut scene = Scene::load(scene)?;
+    if let Some(h) = hardware {
+        scene.hardware = crate::sim::scene::Hardware::parse(h)?;
     }
-    Some(Box::new(|x: f64| {
-        let n = (x * 40.0).round() as usize;
-        eprint!(
-            "\r[{}{}] {:3.0}%",
-            "#".repeat(n),
-            " ".repeat(40 - n.min(40)),
-            x * 100.0
-        );
-        if x >= 1.0 {
-            eprintln!();
+    let cfg = config_for(&scene, config)?;
+    if let Some(d) = duration {
+        if !(d.is_finite() && d > 0.0 && d <= 3600.0) {
+            bail!("--duration must be in (0, 3600] s, got {d}");
         }
-    }))
+    }
+    Ok((scene, cfg))
 }
 
-/// The whole subcommand: Ok(summary) when the run happened (reached or not), Err on bad input.
-pub fn run(args: &Args) -> Result<Summary, BadInput> {
+/// The whole subcommand: Ok(summary, what was written) when the run happened (reached or
+/// not), Err on bad input.
+pub fn run(args: &Args) -> Result<(Summary, Written), BadInput> {
     let go = || -> Result<(Scene, Config, PathBuf)> {
-        let mut scene = Scene::load(&args.scene)?;
-        if let Some(h) = &args.hardware {
-            scene.hardware = crate::sim::scene::Hardware::parse(h)?;
-        }
-        let cfg = config_for(&scene, args.config.as_deref())?;
-        if let Some(d) = args.duration {
-            if !(d.is_finite() && d > 0.0 && d <= 3600.0) {
-                bail!("--duration must be in (0, 3600] s, got {d}");
-            }
-        }
+        let (scene, cfg) = scene_and_config(
+            &args.scene,
+            args.hardware.as_deref(),
+            args.config.as_deref(),
+            args.duration,
+        )?;
         let dir = args
             .out
             .clone()
@@ -231,13 +229,14 @@ pub fn run(args: &Args) -> Result<Summary, BadInput> {
         Ok((scene, cfg, dir))
     };
     let (scene, cfg, dir) = go().map_err(BadInput)?;
+    let bar = crate::progress::sim_bar("precut sim");
     let opts = Options {
         seed: args.seed,
         duration: args.duration,
         full_res: args.full_res,
         threads: 2,
-        progress: progress_bar(),
-        perturbation: crate::campaign::Perturbation::NOMINAL,
+        progress: bar.as_ref().map(crate::progress::share_callback),
+        perturbation: crate::sim::perturb::Perturbation::NOMINAL,
     };
     let mut mcap_stats = None;
     let out = match (&args.record, &args.mcap) {
@@ -249,8 +248,15 @@ pub fn run(args: &Args) -> Result<Summary, BadInput> {
                 full_res: args.full_res,
                 ..Default::default()
             };
-            let r = crate::golden::record(&scene, &cfg, path, ropts, &mut crate::golden::NoProbe)
-                .map_err(BadInput)?;
+            let r = crate::golden::record_with_progress(
+                &scene,
+                &cfg,
+                path,
+                ropts,
+                &mut crate::golden::NoProbe,
+                opts.progress,
+            )
+            .map_err(BadInput)?;
             eprintln!(
                 "precut sim: recorded {} frames, {} cycles ({} bytes) to {}",
                 r.frames,
@@ -293,10 +299,15 @@ pub fn run(args: &Args) -> Result<Summary, BadInput> {
             out
         }
     };
-    if std::io::stderr().is_terminal() {
-        eprintln!();
+    if let Some(pb) = &bar {
+        pb.finish_and_clear();
     }
-    write_outputs(&dir, &out, &cfg, !args.no_plots).map_err(BadInput)?;
+    let figures = write_outputs(&dir, &out, &cfg, !args.no_plots).map_err(BadInput)?;
+    let written = Written {
+        dir: dir.clone(),
+        figures,
+        mcap_json: mcap_stats.is_some(),
+    };
     if let Some(stats) = mcap_stats {
         // What the writer did, beside summary.json: the figures of docs/mcap.md come from here.
         let v = serde_json::json!({
@@ -313,5 +324,42 @@ pub fn run(args: &Args) -> Result<Summary, BadInput> {
         let text = serde_json::to_string_pretty(&v).map_err(|e| BadInput(e.into()))? + "\n";
         write_atomic(&dir.join("mcap.json"), text.as_bytes()).map_err(BadInput)?;
     }
-    Ok(out.summary)
+    Ok((out.summary, written))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_stderr_line_says_when_and_where() {
+        let reached = Summary {
+            reached_precut: true,
+            precut_time_s: Some(28.974),
+            bimanual_start_s: Some(10.436),
+            ..Default::default()
+        };
+        let w = Written {
+            dir: PathBuf::from("out/sim-mockup-vine"),
+            figures: 7,
+            mcap_json: false,
+        };
+        assert_eq!(
+            told(&reached, &w),
+            "pre-cut reached at 28.97 s (bimanual from 10.44 s): out/sim-mockup-vine/ (trace.csv, summary.json, 7 figures)"
+        );
+        let not = Summary {
+            reason: "duration over".into(),
+            ..Default::default()
+        };
+        let w = Written {
+            dir: PathBuf::from("/tmp/x/"),
+            figures: 0,
+            mcap_json: true,
+        };
+        assert_eq!(
+            told(&not, &w),
+            "pre-cut state not reached: duration over: /tmp/x/ (trace.csv, summary.json, mcap.json)"
+        );
+    }
 }

@@ -59,9 +59,27 @@ pub fn json_of(v: &Verified) -> serde_json::Value {
     })
 }
 
+/// Replays the trace at `path`; on a terminal with a bar of the bytes read (a long trace
+/// takes a while).
+fn verify_with_bar(path: &std::path::Path) -> Result<Verified, golden::TraceError> {
+    let f = golden::open_trace(path)?;
+    if !crate::progress::on_terminal() {
+        return golden::verify(f);
+    }
+    let len = f.metadata().map(|m| m.len()).unwrap_or(0);
+    let pb = crate::progress::bar(
+        len,
+        "precut verify [{bar:40}] {binary_bytes}/{binary_total_bytes} {elapsed}",
+        true,
+    );
+    let r = golden::verify(pb.wrap_read(f));
+    pb.finish_and_clear();
+    r
+}
+
 /// `main`'s arm.
 pub fn main(args: &Args) -> ExitCode {
-    match golden::verify_file(&args.file) {
+    match verify_with_bar(&args.file) {
         Ok(v) => {
             let summary = if args.json {
                 json_of(&v)

@@ -14,6 +14,9 @@
 //!   in a package with probability 1/N. The proxy follows the RTDE handshake (the client's
 //!   output setup names and the arm's reply types, [`rtde::Tap`]) to know where FIELD is.
 //!
+//! Layer: may import `ur`, `rtsetup` and the bottom rooms (`error`, `paper`, `progress`); nothing
+//! above (`rt` and `cli` call it).
+//!
 //! Spec syntax: `KIND[=PARAM]@START[+DURATION]`, times in seconds from the loop's first speedj
 //! through the proxy (its first control cycle; before it no fault acts) (a
 //! number with an optional `ms`/`s` suffix for PARAM), e.g. `delay=30ms@4+1`, `stall=@4+0.05`

@@ -148,7 +148,7 @@ impl Forward {
                                 .name("fault proxy conn".into())
                                 .spawn(move || {
                                     if let Some(p) = priority {
-                                        crate::rt::rtsetup::fifo_current_thread(p);
+                                        crate::rtsetup::fifo_current_thread(p);
                                     }
                                     if let Ok(server) = TcpStream::connect_timeout(
                                         &upstream,

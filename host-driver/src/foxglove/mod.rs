@@ -1,5 +1,8 @@
 //! MCAP out: a run as one file that Foxglove opens (`precut sim --mcap FILE`).
 //!
+//! Layer: may import `sim`, `report` and the bottom rooms (`error`, `paper`, `progress`); nothing
+//! above (`rt` and `cli` call it).
+//!
 //! Channels (all JSON with a JSON Schema, [`schemas`]):
 //! - `/precut/cloud` (`foxglove.PointCloud`, frame `world`): every frame the controller
 //!   ingested, its points in {0} with a `label` field — 1 stem, 2 obstacle (a non-stem point

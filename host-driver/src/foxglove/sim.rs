@@ -5,7 +5,6 @@
 //! and the controller's p_r, p_sb, p_gd, n_c from the frame and the telemetry.
 
 use super::{label, CycleSample, Event, McapSink};
-use crate::report::trace::TraceRow;
 use crate::sim::core_brain::{measurements, CoreBrain};
 use crate::sim::runner::{Brain, BrainStep, Meas};
 use precut_core::cloud::Frame;
@@ -73,21 +72,7 @@ impl Brain for McapBrain<'_> {
         let step = self.inner.brain_step(&cmd);
         let tel = cmd.telemetry;
         self.sink.send(Event::Cycle(Box::new(CycleSample {
-            row: TraceRow {
-                t,
-                phase: step.phase,
-                distance: step.distance,
-                theta: step.theta,
-                stem_points: step.stem_points,
-                position_error: step.position_error,
-                alignment: step.alignment,
-                force: step.force,
-                qd_c: step.qd_c,
-                qd_g: step.qd_g,
-                min_arm_clearance: step.arm_clearance,
-                min_cell_clearance: step.cell_clearance,
-                clearance_damped: step.clearance_damped,
-            },
+            row: step.trace_row(t),
             q_c: m.q_c,
             q_g: m.q_g,
             p_r: tel.p_r,

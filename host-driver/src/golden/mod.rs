@@ -2,6 +2,9 @@
 //! every output it produced, so that a later build can replay the inputs and prove its outputs
 //! are the same, bit for bit (`precut record`, `precut verify`).
 //!
+//! Layer: may import `sim`, `camera`, `report` and the bottom rooms (`error`, `paper`, `progress`);
+//! nothing above (`rt` and `cli` call it).
+//!
 //! # File format, version 1
 //!
 //! (Read by this build; written with `precut record --format 1`.)
@@ -95,5 +98,5 @@ pub mod verify;
 
 pub use format::Truncation;
 pub use format::{Compression, TraceError};
-pub use record::{record, Inject, NoProbe, Probe, RecordOptions, Recorded};
-pub use verify::{verify, verify_file, Mismatch, Verified};
+pub use record::{record, record_with_progress, Inject, NoProbe, Probe, RecordOptions, Recorded};
+pub use verify::{open_trace, verify, verify_file, Mismatch, Verified};

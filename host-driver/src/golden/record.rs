@@ -316,6 +316,19 @@ pub fn record<P: Probe>(
     opts: RecordOptions,
     probe: &mut P,
 ) -> Result<Recorded> {
+    record_with_progress(scene, cfg, out, opts, probe, None)
+}
+
+/// [`record`], with `progress` called as the simulator's (the share of the simulated duration
+/// done, 0..=1; a bar on a terminal).
+pub fn record_with_progress<P: Probe>(
+    scene: &Scene,
+    cfg: &Config,
+    out: &Path,
+    opts: RecordOptions,
+    probe: &mut P,
+    progress: Option<Box<dyn FnMut(f64) + Send>>,
+) -> Result<Recorded> {
     let config = config_bytes(cfg)?;
     let header = Header {
         compression: opts.compression,
@@ -376,7 +389,7 @@ pub fn record<P: Probe>(
                             duration: opts.duration,
                             full_res: opts.full_res,
                             threads: opts.threads.max(1),
-                            progress: None,
+                            progress,
                             ..Options::default()
                         },
                     )?;
@@ -429,7 +442,7 @@ mod tests {
     #[test]
     fn the_paper_configuration_round_trips_through_json() {
         let scene = Scene::load("mockup-vine").unwrap();
-        let cfg = crate::cli::sim::config_for(&scene, None).unwrap();
+        let cfg = crate::sim::config_for(&scene, None).unwrap();
         let b = config_bytes(&cfg).unwrap();
         assert_eq!(Config::from_json(&b).unwrap(), cfg);
     }
@@ -454,7 +467,7 @@ mod tests {
             }
         }
         let scene = Scene::load("open-stem").unwrap();
-        let cfg = crate::cli::sim::config_for(&scene, None).unwrap();
+        let cfg = crate::sim::config_for(&scene, None).unwrap();
         let dir = std::env::temp_dir().join(format!("precut-golden-unit-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let out = dir.join("short.trace");
@@ -491,7 +504,7 @@ mod tests {
     #[test]
     fn mutated_real_traces_never_panic_in_verify() {
         let scene = Scene::load("open-stem").unwrap();
-        let cfg = crate::cli::sim::config_for(&scene, None).unwrap();
+        let cfg = crate::sim::config_for(&scene, None).unwrap();
         let dir = std::env::temp_dir().join(format!("precut-golden-mut-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let out = dir.join("m.trace");

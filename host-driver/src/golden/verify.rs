@@ -63,13 +63,17 @@ const REPLAY_STACK: usize = 256 << 20;
 
 /// Verifies the trace at `path`. `Err`: the file cannot be read or is malformed.
 pub fn verify_file(path: &Path) -> Result<Verified, TraceError> {
-    let f = std::fs::File::open(path).map_err(|e| {
+    verify(open_trace(path)?)
+}
+
+/// Opens the trace at `path` for [`verify`]; the error names the file.
+pub fn open_trace(path: &Path) -> Result<std::fs::File, TraceError> {
+    std::fs::File::open(path).map_err(|e| {
         TraceError::Io(std::io::Error::new(
             e.kind(),
             format!("cannot open {}: {e}", path.display()),
         ))
-    })?;
-    verify(f)
+    })
 }
 
 /// Verifies the trace read from `r`, on a thread with room for the controller.

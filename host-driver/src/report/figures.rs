@@ -6,7 +6,6 @@
 //! the ROI radius r and the desired force f_d are red dashed lines.
 
 use crate::report::trace::TraceRow;
-use crate::sim::camera::DepthImage;
 use anyhow::{anyhow, Context, Result};
 use plotters::prelude::*;
 use plotters::style::FontStyle;
@@ -14,7 +13,9 @@ use std::path::Path;
 
 static FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
 
-fn register_font() -> Result<()> {
+/// Registers the bundled font as `sans-serif` with plotters (once per process); every figure
+/// of this crate (these and the campaign report's plots) draws its text with it.
+pub fn register_font() -> Result<()> {
     static ONCE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
     let ok = *ONCE.get_or_init(|| {
         plotters::style::register_font("sans-serif", FontStyle::Normal, FONT).is_ok()
@@ -263,13 +264,44 @@ fn gray(z: f32, z0: f32, z1: f32) -> RGBColor {
     RGBColor(g, g, g)
 }
 
+/// A depth image with stem flags as Fig. 10 draws it: `width × height` pixels, row-major.
+#[derive(Clone, Copy, Debug)]
+pub struct DepthView<'a> {
+    pub width: usize,
+    pub height: usize,
+    /// Depth of each pixel [m]; 0 where there is no return.
+    pub depth: &'a [f32],
+    /// Whether each pixel is a stem pixel.
+    pub stem: &'a [bool],
+}
+
+impl DepthView<'_> {
+    /// Number of valid stem pixels (a depth and the stem flag).
+    pub fn stem_pixels(&self) -> usize {
+        self.depth
+            .iter()
+            .zip(self.stem)
+            .filter(|(z, s)| **z > 0.0 && **s)
+            .count()
+    }
+}
+
+/// What gives a [`DepthView`] (the simulator's depth image does), so that the figures need not
+/// know the camera that rendered it.
+pub trait DepthPicture {
+    fn depth_view(&self) -> DepthView<'_>;
+}
+
 /// Fig. 10: the in-hand camera's depth image at three instants, stem pixels in red.
-pub fn fig10(path: &Path, views: &[(String, DepthImage)]) -> Result<()> {
+pub fn fig10<V: DepthPicture>(path: &Path, views: &[(String, V)]) -> Result<()> {
     register_font()?;
     let scale = 2u32;
     let (iw, ih) = views
         .first()
-        .map(|(_, v)| (v.width as u32, v.height as u32))
+        .map(|(_, v)| {
+            let v = v.depth_view();
+            (v.width as u32, v.height as u32)
+        })
         .unwrap_or((284, 160));
     let n = views.len().max(1) as u32;
     let (pw, ph) = (iw * scale + 20, ih * scale + 50);
@@ -282,6 +314,7 @@ pub fn fig10(path: &Path, views: &[(String, DepthImage)]) -> Result<()> {
     ))
     .map_err(err)?;
     for (k, (label, img)) in views.iter().enumerate() {
+        let img = img.depth_view();
         let x0 = k as i32 * pw as i32 + 10;
         let y0 = 80;
         root.draw(&Text::new(
@@ -455,24 +488,29 @@ pub fn fig2(path: &Path, v: &FreeSpaceView) -> Result<()> {
     Ok(())
 }
 
-/// Writes every figure into `dir`.
+/// Writes every figure into `dir`; returns how many files it wrote.
 #[allow(clippy::too_many_arguments)]
-pub fn write_all(
+pub fn write_all<V: DepthPicture>(
     dir: &Path,
     rows: &[TraceRow],
     r: f64,
     f_d: f64,
     tb: Option<f64>,
-    views: &[(String, DepthImage)],
+    views: &[(String, V)],
     free: &FreeSpaceView,
-) -> Result<()> {
-    let p = |n: &str| dir.join(n);
-    fig6a(&p("fig6a_reaching.png"), rows, r, tb).context("fig6a_reaching.png")?;
-    fig6b(&p("fig6b_centering.png"), rows, tb).context("fig6b_centering.png")?;
-    fig7(&p("fig7_unveiling.png"), rows, tb).context("fig7_unveiling.png")?;
-    fig8(&p("fig8_grasp.png"), rows, tb).context("fig8_grasp.png")?;
-    fig9(&p("fig9_force.png"), rows, f_d, tb).context("fig9_force.png")?;
-    fig10(&p("fig10_views.png"), views).context("fig10_views.png")?;
-    fig2(&p("fig2_freespace.png"), free).context("fig2_freespace.png")?;
-    Ok(())
+) -> Result<usize> {
+    let mut written = 0;
+    let mut fig = |name: &str, draw: &dyn Fn(&Path) -> Result<()>| -> Result<()> {
+        draw(&dir.join(name)).context(name.to_string())?;
+        written += 1;
+        Ok(())
+    };
+    fig("fig6a_reaching.png", &|p: &Path| fig6a(p, rows, r, tb))?;
+    fig("fig6b_centering.png", &|p: &Path| fig6b(p, rows, tb))?;
+    fig("fig7_unveiling.png", &|p: &Path| fig7(p, rows, tb))?;
+    fig("fig8_grasp.png", &|p: &Path| fig8(p, rows, tb))?;
+    fig("fig9_force.png", &|p: &Path| fig9(p, rows, f_d, tb))?;
+    fig("fig10_views.png", &|p: &Path| fig10(p, views))?;
+    fig("fig2_freespace.png", &|p: &Path| fig2(p, free))?;
+    Ok(written)
 }

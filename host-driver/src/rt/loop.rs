@@ -50,10 +50,10 @@ use precut_core::safety::Fault;
 use serde::Serialize;
 
 use super::recorder::{FrameTx, RecordReport, RecordSpec, TraceRecorder};
-use super::rtsetup::{self, MonoNs, RtRequest};
 use super::source::{ArmView, CameraBadMessage, CameraLost, FrameSource};
 use super::spsc::{self, Consumer, Producer};
 use super::stats::{LoopStats, StatsReport};
+use crate::rtsetup::{self, MonoNs, RtRequest};
 use crate::ur::client::{Client, ClientConfig, State, UrError};
 use crate::ur::force::{ForceTare, Rotation};
 use crate::ur::plausible::PackageScreen;
@@ -689,7 +689,7 @@ fn camera_thread(
 pub fn run(p: &RunParams, source: Box<dyn FrameSource>) -> anyhow::Result<RunOutcome> {
     anyhow::ensure!(
         rtsetup::PRIORITY_RANGE.contains(&p.rt.priority),
-        crate::cli::BadInput(format!("--priority {} is not in 1..=99", p.rt.priority))
+        crate::error::BadInput(format!("--priority {} is not in 1..=99", p.rt.priority))
     );
     let cfg = p.config;
     let dt = cfg.joint_space.dt;

@@ -2,7 +2,7 @@
 //! pyrealsense2 bridge ([`crate::camera::bridge`]), with `--playback FILE` a recording played
 //! by librealsense as the device.
 //!
-//! Each frameset: decimated (magnitude [`super::source::RECORDING_MAGNITUDE`]), deprojected and
+//! Each frameset: decimated (magnitude [`super::frame::RECORDING_MAGNITUDE`]), deprojected and
 //! labelled as a recording's frames are, placed in the world with the camera arm's pose at
 //! delivery, and stamped with its capture time: the device timestamp mapped to the host's
 //! monotonic clock ([`ClockMap`]), in the loop's clock. The bridge exiting, a stall, or a torn
@@ -16,10 +16,10 @@ use precut_core::config::Config;
 use precut_core::kinematics::ArmKinematics;
 use precut_core::Vec3;
 
-use super::rtsetup::MonoNs;
-use super::source::{ArmView, CameraBadMessage, CameraLost, FrameSource, RECORDING_MAGNITUDE};
+use super::frame::{ArmView, CameraBadMessage, CameraLost, FrameSource, RECORDING_MAGNITUDE};
 use crate::camera::bridge::{to_cloud, Bridge, BridgeError, BridgeOptions, ClockMap, Next};
 use crate::camera::label::RedThreshold;
+use crate::rtsetup::MonoNs;
 
 /// No frameset for this long after the first one: the camera counts as lost (the D415 sends
 /// 30 per second; a USB reset of librealsense takes about a second).

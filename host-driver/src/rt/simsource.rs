@@ -26,7 +26,7 @@ use precut_core::config::Config;
 use precut_core::kinematics::ArmKinematics;
 use precut_core::Vec3;
 
-use super::source::{ArmView, FrameSource};
+use super::frame::{ArmView, FrameSource};
 use nalgebra::Isometry3;
 
 use crate::sim::camera::{DepthCamera, DepthImage, Geometry};
@@ -179,12 +179,10 @@ impl FrameSource for SimSource {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::rt::source::load_config;
 
     fn setup() -> (Scene, Config) {
         let scene = Scene::load("mockup-vine").unwrap();
-        let mut cfg = load_config(None).unwrap();
-        cfg.arms = scene.arms;
+        let cfg = crate::sim::config_for(&scene, None).unwrap();
         (scene, cfg)
     }
 

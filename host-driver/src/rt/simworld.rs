@@ -191,7 +191,7 @@ impl SimWorld {
         if let Some(p) = priority {
             // Best effort, on each emulator's own thread.
             for h in [&camera, &grasp] {
-                h.with(move |_| super::rtsetup::fifo_current_thread(p));
+                h.with(move |_| crate::rtsetup::fifo_current_thread(p));
             }
         }
         Ok(SimWorld {

@@ -1,5 +1,5 @@
-//! Where camera frames come from: the [`FrameSource`] trait the camera thread drives, and a
-//! synthetic source (a stem, a branch, a leaf and berries fixed in the world, seen from the
+//! Where camera frames come from: `--camera SOURCE` parsed and opened as a [`FrameSource`] (the
+//! trait the camera thread drives, in [`super::frame`]), and a synthetic source (a stem, a branch, a leaf and berries fixed in the world, seen from the
 //! camera arm's current pose without occlusion) for tests and bring-up.
 //!
 //! Recordings (`bag:FILE`, `db3:FILE`) play through [`RecordingSource`]: the camera module's
@@ -15,65 +15,7 @@ use precut_core::config::Config;
 use precut_core::kinematics::ArmKinematics;
 use precut_core::Vec3;
 
-/// What the camera thread knows of the arms: the newest state the control thread published.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct ArmView {
-    /// Loop time of the state [s].
-    pub t: f64,
-    pub q_c: [f64; 6],
-    pub q_g: [f64; 6],
-    /// The controller's last measured camera position (the pair-index centre) [m].
-    pub p_c_last: Option<Vec3>,
-}
-
-/// A camera: fills one frame at a time at its own rate.
-pub trait FrameSource: Send {
-    /// Called once with the arms' initial joints [rad], before the loop; returns the task's
-    /// initial ROI center p_r0 [m] if the source knows it (a detector, a scene file).
-    fn start(&mut self, q_c0: &[f64; 6], q_g0: &[f64; 6]) -> anyhow::Result<Option<Vec3>>;
-
-    /// Waits (bounded, at most one camera period) until the next capture is due, so that the
-    /// caller can then take the arms' newest state for [`FrameSource::next_frame`] (a source
-    /// that captures at a fixed rate sees the arms as they are at the capture). Default: no
-    /// wait.
-    fn wait_until_due(&mut self, _now: &dyn Fn() -> f64) {}
-
-    /// Waits (bounded, at most one camera period) until the next frame is due and fills
-    /// `frame` with it, stamped with `now()` [s, loop clock] at capture. `Ok(false)`: the
-    /// source has ended.
-    fn next_frame(
-        &mut self,
-        frame: &mut Frame,
-        view: &ArmView,
-        now: &dyn Fn() -> f64,
-    ) -> anyhow::Result<bool>;
-
-    /// What the frame that [`FrameSource::next_frame`] filled last was built from (the
-    /// simulated camera's depth image, intrinsics and pose), for a recorder to store it
-    /// compactly. Default: `None`, the source has no depth image (its frame is stored as
-    /// points).
-    fn depth_source(&self) -> Option<crate::sim::runner::DepthSource<'_>> {
-        None
-    }
-
-    /// The source's own statistics for the run's `--stats` (e.g. the live camera's clock
-    /// mapping). Default: none.
-    fn stats(&self) -> Option<serde_json::Value> {
-        None
-    }
-}
-
-/// A [`FrameSource::next_frame`] error: the camera is gone (its process exited, its stream
-/// ended inside a message, or it stalled). The loop stops both arms with `camera_lost`.
-#[derive(Debug, thiserror::Error)]
-#[error("{0}")]
-pub struct CameraLost(pub String);
-
-/// A [`FrameSource::next_frame`] error: the camera sent a message that does not decode. The
-/// loop stops both arms with `camera_bad_message`.
-#[derive(Debug, thiserror::Error)]
-#[error("{0}")]
-pub struct CameraBadMessage(pub String);
+pub use super::frame::{ArmView, CameraBadMessage, CameraLost, FrameSource, RECORDING_MAGNITUDE};
 
 /// A parsed `--camera SOURCE`.
 #[derive(Clone, Debug, PartialEq)]
@@ -266,9 +208,6 @@ impl FrameSource for SyntheticSource {
     }
 }
 
-/// Decimation magnitude of a recording: 848×480 depth → 284×160 (the core's `FRAME_CAP`).
-pub const RECORDING_MAGNITUDE: u8 = 3;
-
 /// One decimated cloud of a recording: recorded stamp [s] and valid points in {C} with stem
 /// flags.
 type CameraCloud = (f64, Vec<([f32; 3], bool)>);
@@ -385,15 +324,17 @@ impl FrameSource for RecordingSource {
 
 /// Loads `--config FILE` or the paper's configuration.
 pub fn load_config(path: Option<&std::path::Path>) -> anyhow::Result<Config> {
-    const PAPER: &str = include_str!("../../../fixtures/config/paper.json");
     match path {
         Some(p) => {
             let bytes = std::fs::read(p).with_context(|| format!("reading {}", p.display()))?;
             Config::from_json(&bytes).map_err(|e| {
-                anyhow::Error::new(crate::cli::BadInput(format!("config {}: {e}", p.display())))
+                anyhow::Error::new(crate::error::BadInput(format!(
+                    "config {}: {e}",
+                    p.display()
+                )))
             })
         }
-        None => Config::from_json(PAPER.as_bytes())
+        None => Config::from_json(crate::paper::CONFIG.as_bytes())
             .map_err(|e| anyhow::anyhow!("built-in paper configuration: {e}")),
     }
 }

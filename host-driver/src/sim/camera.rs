@@ -390,6 +390,17 @@ pub struct DepthImage {
     pub stem: Vec<bool>,
 }
 
+impl crate::report::figures::DepthPicture for DepthImage {
+    fn depth_view(&self) -> crate::report::figures::DepthView<'_> {
+        crate::report::figures::DepthView {
+            width: self.width,
+            height: self.height,
+            depth: &self.depth,
+            stem: &self.stem,
+        }
+    }
+}
+
 impl DepthImage {
     /// Number of valid stem pixels.
     pub fn stem_pixels(&self) -> usize {

@@ -24,7 +24,6 @@
 //! hardware joint limit, or when the duration is over. Nothing here holds a law of the paper:
 //! the controller is behind the [`Brain`] trait (the core's `Controller` in production).
 
-use crate::campaign::Perturbation;
 use crate::report::figures::FreeSpaceView;
 use crate::report::summary::{Summary, Truth, VisibleStemPoints};
 use crate::report::trace::TraceRow;
@@ -33,6 +32,7 @@ use crate::sim::camera::{
     hand_eye_error, DepthCamera, DepthImage, FrameLoss, Geometry, Kind, Solid,
 };
 use crate::sim::crop::{Crop, ForceSensor, WindField};
+use crate::sim::perturb::Perturbation;
 use crate::sim::rng::{self, Gauss, Stream};
 use crate::sim::scene::Scene;
 use anyhow::{bail, Context, Result};
@@ -87,6 +87,27 @@ pub struct BrainStep {
     /// The force channel's re-tare status and latest window verdict (issue 14).
     pub tare: &'static str,
     pub force_window: &'static str,
+}
+
+impl BrainStep {
+    /// This cycle's row of `trace.csv` at time `t` [s] (also the MCAP's telemetry row).
+    pub fn trace_row(&self, t: f64) -> TraceRow {
+        TraceRow {
+            t,
+            phase: self.phase,
+            distance: self.distance,
+            theta: self.theta,
+            stem_points: self.stem_points,
+            position_error: self.position_error,
+            alignment: self.alignment,
+            force: self.force,
+            qd_c: self.qd_c,
+            qd_g: self.qd_g,
+            min_arm_clearance: self.arm_clearance,
+            min_cell_clearance: self.cell_clearance,
+            clearance_damped: self.clearance_damped,
+        }
+    }
 }
 
 /// The stem model and free space of one frame, for Fig. 2 (all in {0}).
@@ -668,21 +689,7 @@ pub fn run(
                 }
             }
         }
-        rows.push(TraceRow {
-            t,
-            phase: step.phase,
-            distance: step.distance,
-            theta: step.theta,
-            stem_points: step.stem_points,
-            position_error: step.position_error,
-            alignment: step.alignment,
-            force: step.force,
-            qd_c: step.qd_c,
-            qd_g: step.qd_g,
-            min_arm_clearance: step.arm_clearance,
-            min_cell_clearance: step.cell_clearance,
-            clearance_damped: step.clearance_damped,
-        });
+        rows.push(step.trace_row(t));
         if let Some(d) = step.arm_clearance {
             if min_arm.as_ref().is_none_or(|(m, _)| d < *m) {
                 min_arm = Some((d, step.clearance_pair.clone()));

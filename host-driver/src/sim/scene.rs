@@ -456,7 +456,7 @@ impl Scene {
     /// The nominal perturbation returns the scene unchanged (×1 and +0 are exact).
     /// The run-time parts (lost frames, noise, hand–eye and arm-base errors, force bias, command
     /// delay) are the runner's ([`crate::sim::runner::Options::perturbation`]).
-    pub fn perturbed(&self, p: &crate::campaign::Perturbation) -> Scene {
+    pub fn perturbed(&self, p: &crate::sim::perturb::Perturbation) -> Scene {
         let mut s = self.clone();
         s.camera.noise_z2 *= p.depth_noise_scale;
         s.camera.latency_s += p.capture_latency_extra_s;
@@ -694,7 +694,7 @@ impl Scene {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::campaign::Perturbation;
+    use crate::sim::perturb::Perturbation;
 
     #[test]
     fn perturbed_scales_and_adds_the_scene_level_factors_and_nominal_changes_nothing() {

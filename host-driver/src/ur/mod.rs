@@ -1,5 +1,7 @@
 //! UR5e (e-Series, PolyScope 5) over RTDE: the adapter between precut and the arms.
 //!
+//! Layer: imports no other room of this crate but the bottom ones (`error`, `paper`, `progress`).
+//!
 //! - [`codec`]: the RTDE wire format (protocol version 2), no I/O, fuzzed.
 //! - [`vars`]: the one table of RTDE variable names → types.
 //! - [`client`]: negotiates, refuses controllers older than e-Series 5.4, streams state at

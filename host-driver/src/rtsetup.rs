@@ -2,6 +2,9 @@
 //! stack, pin to a CPU, take `SCHED_FIFO`, and sleep to absolute deadlines on
 //! `CLOCK_MONOTONIC`. Every step that needs a privilege the process lacks is reported (once,
 //! by the caller) and skipped: the loop then runs, just without real-time guarantees.
+//!
+//! May import: std and `libc` only (a leaf: `rt`, `camera` and `faultnet` use its clock and
+//! thread set-up).
 
 use std::fmt::Write as _;
 
