@@ -71,6 +71,11 @@ fn crate_paths(text: &str) -> Vec<(usize, String)> {
     found
 }
 
+/// A bottom room may be used by every room but the bottom ones.
+fn bottom_ok(room: &str, name: &str) -> bool {
+    BOTTOM.contains(&name) && !BOTTOM.contains(&room)
+}
+
 #[test]
 fn every_room_imports_only_the_rooms_below_it() {
     let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
@@ -103,10 +108,7 @@ fn every_room_imports_only_the_rooms_below_it() {
                     "{}:{line}: `crate::{{…}}`: name each room's path on its own",
                     rel.display()
                 ));
-            } else if name != room
-                && !may.contains(&name.as_str())
-                && !(BOTTOM.contains(&name.as_str()) && !BOTTOM.contains(&room.as_str()))
-            {
+            } else if !(name == room || may.contains(&name.as_str()) || bottom_ok(&room, &name)) {
                 bad.push(format!(
                     "{}:{line}: room `{room}` imports `{name}`",
                     rel.display()

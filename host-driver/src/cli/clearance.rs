@@ -25,8 +25,6 @@ use serde_json::{json, Value};
 
 use super::kinematics::{config_or_paper, parse_vec6, KinematicsError};
 
-/// The paper's configuration, the default.
-
 /// Arguments of `precut clearance`.
 #[derive(Clone, Debug, clap::Args)]
 pub struct Args {

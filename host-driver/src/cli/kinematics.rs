@@ -15,7 +15,7 @@ use precut_core::config::{ArmMount, Config};
 use precut_core::kinematics::{dls_solve, ArmKinematics};
 use serde_json::{json, Value};
 
-/// The paper's configuration, the default for the DLS parameters.
+// The paper's configuration, the default for the DLS parameters.
 use crate::paper::CONFIG as PAPER_CONFIG;
 
 /// Which arm's mount (base pose and flange→tool transform) to use.

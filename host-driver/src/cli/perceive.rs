@@ -21,7 +21,7 @@ use std::path::{Path, PathBuf};
 /// The default configuration, relative to the working directory.
 pub const DEFAULT_CONFIG: &str = "fixtures/config/paper.json";
 
-/// The paper's configuration compiled in: the default when no file is found.
+// The paper's configuration compiled in: the default when no file is found.
 use crate::paper::CONFIG as PAPER_CONFIG;
 
 /// Stack for the worker thread: [`Frame`] is ≈ 1.1 MB and the perception scratch holds

@@ -28,8 +28,8 @@ use precut_core::config::Config;
 use serde::Serialize;
 use std::path::PathBuf;
 
-/// The paper's configuration compiled in: the default when no file is found (as `precut
-/// perceive`).
+// The paper's configuration compiled in: the default when no file is found (as `precut
+// perceive`).
 use crate::paper::CONFIG as PAPER_CONFIG;
 
 /// The arguments of `precut replay`.
