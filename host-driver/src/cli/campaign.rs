@@ -421,8 +421,8 @@ pub fn report_cmd(a: &ReportArgs) -> Result<()> {
     let (r, plots) = report::write(&a.dir).map_err(|e| anyhow!("{e:#}"))?;
     crate::cli::print_json(&r)?;
     let rate = match r.success_rate {
-        Some(x) => format!("{:.1} % succeeded", x * 100.0),
-        None => "no success rate".to_string(),
+        Some(x) => format!("{:.1} %", x * 100.0),
+        None => "no rate".to_string(),
     };
     eprintln!(
         "campaign report: {} tasks with a result, {} succeeded ({rate}), {} missing: {} (report.json, report.md, {} plots in plots/)",

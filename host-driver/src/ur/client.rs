@@ -601,17 +601,11 @@ impl Client {
         if self.drain_packages()? {
             return Ok(self.latest.unwrap_or_default());
         }
-        let bound = Duration::from_secs_f64(
-            f64::from(self.cfg.stall_cycles) / self.cfg.frequency.min(500.0),
-        );
+        let bound = self.stall_bound();
         loop {
             let waited = self.last_rx.elapsed();
             if waited >= bound {
-                return Err(UrError::Stalled {
-                    addr: self.addr,
-                    cycles: self.cfg.stall_cycles,
-                    waited_ms: waited.as_secs_f64() * 1e3,
-                });
+                return Err(self.stalled(waited));
             }
             self.fill_blocking(bound - waited)?;
             if self.drain_packages()? {
@@ -633,18 +627,26 @@ impl Client {
         if self.drain_packages()? {
             return Ok(self.latest);
         }
-        let bound = Duration::from_secs_f64(
-            f64::from(self.cfg.stall_cycles) / self.cfg.frequency.min(500.0),
-        );
         let waited = self.last_rx.elapsed();
-        if waited >= bound {
-            return Err(UrError::Stalled {
-                addr: self.addr,
-                cycles: self.cfg.stall_cycles,
-                waited_ms: waited.as_secs_f64() * 1e3,
-            });
+        if waited >= self.stall_bound() {
+            return Err(self.stalled(waited));
         }
         Ok(None)
+    }
+
+    /// How long without a package is a stall: `stall_cycles` controller cycles (at most
+    /// 500 Hz).
+    fn stall_bound(&self) -> Duration {
+        Duration::from_secs_f64(f64::from(self.cfg.stall_cycles) / self.cfg.frequency.min(500.0))
+    }
+
+    /// The stall error after `waited` without a package.
+    fn stalled(&self, waited: Duration) -> UrError {
+        UrError::Stalled {
+            addr: self.addr,
+            cycles: self.cfg.stall_cycles,
+            waited_ms: waited.as_secs_f64() * 1e3,
+        }
     }
 
     /// The last state received, without reading.
