@@ -483,24 +483,39 @@ pub fn limit_accel(
     } else {
         Vector6::zeros()
     };
-    let dt = if dt.is_finite() && dt > 0.0 { dt } else { 0.0 };
-    let mut step = [0.0; N_JOINTS];
-    for (st, a) in step.iter_mut().zip(qdd_max.iter()) {
-        let a = if a.is_finite() && *a > 0.0 { *a } else { 0.0 };
-        *st = a * dt;
-    }
+    let step = accel_steps(qdd_max, dt);
     let delta = target - qd_prev;
     if !delta.iter().all(|x| x.is_finite()) {
         // Only possible when |qd − qd_prev| overflows: no change this cycle.
         return *qd_prev;
     }
     let s = whole_vector_scale(&delta, &step);
-    let mut out = if s >= 1.0 {
-        target
-    } else {
-        qd_prev + delta * s
-    };
-    for ((o, p), st) in out.iter_mut().zip(qd_prev.iter()).zip(step.iter()) {
+    scaled_step(&target, qd_prev, &delta, s, &step)
+}
+
+/// The largest change of each joint speed in one cycle, `qdd_max_i·dt` (0 for a non-finite or
+/// non-positive bound or `dt`). Bounded work: O(6).
+fn accel_steps(qdd_max: &[f64; N_JOINTS], dt: f64) -> [f64; N_JOINTS] {
+    let dt = if dt.is_finite() && dt > 0.0 { dt } else { 0.0 };
+    let mut step = [0.0; N_JOINTS];
+    for (st, a) in step.iter_mut().zip(qdd_max.iter()) {
+        let a = if a.is_finite() && *a > 0.0 { *a } else { 0.0 };
+        *st = a * dt;
+    }
+    step
+}
+
+/// `target` if `s ≥ 1`, else `prev + s·delta` (`delta = target − prev`), then clamped per
+/// joint to `prev ± step` (removes rounding only). Bounded work: O(6).
+fn scaled_step(
+    target: &Vector6<f64>,
+    prev: &Vector6<f64>,
+    delta: &Vector6<f64>,
+    s: f64,
+    step: &[f64; N_JOINTS],
+) -> Vector6<f64> {
+    let mut out = if s >= 1.0 { *target } else { prev + delta * s };
+    for ((o, p), st) in out.iter_mut().zip(prev.iter()).zip(step.iter()) {
         *o = clamp_total(*o, p - st, p + st);
     }
     out
@@ -532,31 +547,22 @@ pub fn limit_accel_pair(
         *qd_c = [0.0; N_JOINTS];
         *qd_g = [0.0; N_JOINTS];
     }
-    let dt = if dt.is_finite() && dt > 0.0 { dt } else { 0.0 };
-    let mut step = [0.0; N_JOINTS];
-    for (st, a) in step.iter_mut().zip(qdd_max.iter()) {
-        let a = if a.is_finite() && *a > 0.0 { *a } else { 0.0 };
-        *st = a * dt;
-    }
-    let d_c = Vector6::from_column_slice(qd_c) - prev_c;
-    let d_g = Vector6::from_column_slice(qd_g) - prev_g;
+    let step = accel_steps(qdd_max, dt);
+    let (t_c, t_g) = (
+        Vector6::from_column_slice(qd_c),
+        Vector6::from_column_slice(qd_g),
+    );
+    let (d_c, d_g) = (t_c - prev_c, t_g - prev_g);
     if !finite(d_c.as_slice()) || !finite(d_g.as_slice()) {
         // Only possible when a change overflows: no change this cycle.
         qd_c.copy_from_slice(prev_c.as_slice());
         qd_g.copy_from_slice(prev_g.as_slice());
         return;
     }
+    // One scale for both arms (the doc above): the smaller of the two arms' own.
     let s = whole_vector_scale(&d_c, &step).min(whole_vector_scale(&d_g, &step));
-    for (out, (prev, delta)) in [(qd_c, (prev_c, &d_c)), (qd_g, (prev_g, &d_g))] {
-        if s < 1.0 {
-            for ((o, p), d) in out.iter_mut().zip(prev.iter()).zip(delta.iter()) {
-                *o = p + d * s;
-            }
-        }
-        for ((o, p), st) in out.iter_mut().zip(prev.iter()).zip(step.iter()) {
-            *o = clamp_total(*o, p - st, p + st);
-        }
-    }
+    qd_c.copy_from_slice(scaled_step(&t_c, prev_c, &d_c, s, &step).as_slice());
+    qd_g.copy_from_slice(scaled_step(&t_g, prev_g, &d_g, s, &step).as_slice());
 }
 
 /// `x.clamp(lo, hi)` without its `lo <= hi` assertion (a panic path the optimiser cannot

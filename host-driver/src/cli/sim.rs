@@ -14,7 +14,7 @@ use precut_core::config::Config;
 use crate::report::{figures, summary::Summary, trace};
 use crate::sim::core_brain::CoreBrain;
 use crate::sim::entry::on_sim_thread;
-use crate::sim::runner::{self, Options, Outcome};
+use crate::sim::runner::{Options, Outcome};
 use crate::sim::scene::Scene;
 
 pub use crate::sim::entry::{config_for, simulate, PAPER_CONFIG};
@@ -100,14 +100,7 @@ pub fn simulate_mcap(
     on_sim_thread(move || {
         let core = CoreBrain::new(cfg, &scene.p_r0)?;
         let mut brain = crate::foxglove::sim::McapBrain::new(core, sink);
-        let out = runner::run(
-            scene,
-            cfg.joint_space.dt,
-            cfg.camera_arm.r,
-            cfg.grasp_arm.f_d,
-            &mut brain,
-            opts,
-        )?;
+        let out = crate::sim::entry::run_with(scene, cfg, &mut brain, opts)?;
         Ok((out, brain.frames))
     })
 }

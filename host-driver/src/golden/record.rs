@@ -14,7 +14,7 @@ use super::fields::{self, Flat};
 use super::format::{Compression, FrameView, Header, TraceWriter};
 use crate::report::summary::Summary;
 use crate::sim::core_brain::{measurements, CoreBrain};
-use crate::sim::runner::{self, Brain, BrainStep, DepthSource, Explained, Meas, Options, Outcome};
+use crate::sim::runner::{Brain, BrainStep, DepthSource, Explained, Meas, Options, Outcome};
 use crate::sim::scene::Scene;
 
 /// Called right around every core call (`ingest_frame`, `step`) and nothing else: e.g. to arm
@@ -378,11 +378,9 @@ pub fn record_with_progress<P: Probe>(
                         scratch: Box::new(Frame::new()),
                         compact_frames: 0,
                     };
-                    let outcome = runner::run(
+                    let outcome = crate::sim::entry::run_with(
                         scene,
-                        cfg.joint_space.dt,
-                        cfg.camera_arm.r,
-                        cfg.grasp_arm.f_d,
+                        cfg,
                         &mut rec,
                         Options {
                             seed: opts.seed,

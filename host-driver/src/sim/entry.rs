@@ -34,15 +34,26 @@ pub fn config_for(scene: &Scene, path: Option<&Path>) -> Result<Config> {
 pub fn simulate(scene: &Scene, cfg: &Config, opts: Options) -> Result<Outcome> {
     on_sim_thread(move || {
         let mut brain = CoreBrain::new(cfg, &scene.p_r0)?;
-        runner::run(
-            scene,
-            cfg.joint_space.dt,
-            cfg.camera_arm.r,
-            cfg.grasp_arm.f_d,
-            &mut brain,
-            opts,
-        )
+        run_with(scene, cfg, &mut brain, opts)
     })
+}
+
+/// [`runner::run`] with the control period, ROI radius and desired force of `cfg`, the ones
+/// the controller behind `brain` was built with.
+pub fn run_with(
+    scene: &Scene,
+    cfg: &Config,
+    brain: &mut dyn runner::Brain,
+    opts: Options,
+) -> Result<Outcome> {
+    runner::run(
+        scene,
+        cfg.joint_space.dt,
+        cfg.camera_arm.r,
+        cfg.grasp_arm.f_d,
+        brain,
+        opts,
+    )
 }
 
 /// Runs `f` on its own thread with a large stack ([`SIM_STACK`]) and returns what it returns:
