@@ -105,6 +105,9 @@ fn counted_run(record: Option<RecordSpec>) -> precut_host::rt::r#loop::RunSummar
     // the run before the window closes.
     p.miss_streak_limit = 1_000;
     p.stall_cycles = 250;
+    // Nor let the arms' RTDE watchdog stop a program over such a pause (20 Hz: 50 ms); the
+    // loaded-VM limits of tools/record-acceptance.sh.
+    p.watchdog_hz = 5.0;
     p.record = record;
     let out = simworld::run(&scene, p).unwrap();
     let s = &out.summary.run;
