@@ -33,7 +33,10 @@
 use crate::cloud::{FRAME_CAP, STEM_CAP};
 use crate::config::CameraArm;
 use crate::Vec3;
+use grid::{Grid, Rings};
 use nalgebra::Vector6;
+
+mod grid;
 
 /// A pivot closer to the camera than this [m] gives no ray (eq. 7 divides by ‖p̄_cs‖²): its
 /// terms are zero. 1 nm is far below the camera's resolution.
@@ -70,16 +73,19 @@ pub const PAIR_CAP: usize = 8_192;
 /// after a build; the other half costs 128 KB.
 pub const PAIR_BUF: usize = 2 * PAIR_CAP;
 
-/// Pivots per group of the first culling level of [`PairIndex::build`] (pivots sorted along the
-/// stem's longest extent): each group culls the frame's candidates once against its central
-/// segment p_c → c_g with radius R + ρ_g, ρ_g = max ‖p_s − c_g‖ (a point p_c + λ(p_s − p_c) of a
-/// pivot's segment is within λ‖p_s − c_g‖ ≤ ρ_g of the central segment's point at λ). 64 pivots
-/// of a lab stem (≈ 190 over 7 cm) span ≈ 2.5 cm: a tube hardly wider than R.
-pub const GROUP_1: usize = 64;
+/// Pivots per group of [`PairIndex::build`] (pivots sorted along the stem's longest extent):
+/// a group's tube around its central segment p_c → c_g, radius R + ρ_g with
+/// ρ_g = max ‖p_s − c_g‖, holds every obstacle within R of any of its pivots' segments (a
+/// point p_c + λ(p_s − p_c) is within λ‖p_s − c_g‖ ≤ ρ_g of the central segment's point at
+/// λ). 8 lab pivots span a few mm, so each pivot's exact test sees ≈ (1 + ρ/R)² times the
+/// pairs it keeps; a group wider than the tube (ρ_g > R, a truncating frame's thin tubes)
+/// queries each pivot's own tube instead.
+pub const GROUP: usize = 8;
 
-/// Pivots per sub-group of the second culling level (within a [`GROUP_1`] group): 8 lab pivots
-/// span a few mm, so each pivot's exact test sees ≈ (1 + ρ/R)² times the pairs it keeps.
-pub const GROUP_2: usize = 8;
+/// Survivors of the whole-stem cull up to which a pivot group scans them all rather than walk
+/// the grid ([`grid`]): a walk visits cells, most of them empty in a lab frame, so below a few
+/// thousand obstacles the scan is the cheaper (a lab frame keeps ≈ 1,800).
+pub const GROUP_SCAN: usize = 4096;
 
 /// Slack buckets of the final sort of the kept pairs (a monotone bucketing of [−(d_a + d_o),
 /// margin], then each bucket sorted by the total order): 4,096 buckets leave ≈ 10 pairs per
@@ -90,9 +96,7 @@ pub const SORT_BUCKETS: usize = 4096;
 /// Largest bucket sorted by insertion (O(b²) moves); larger ones are heap-sorted.
 const INSERTION_MAX: usize = 24;
 
-const _: () = assert!(
-    GROUP_2 >= 1 && GROUP_1 / GROUP_2 * GROUP_2 == GROUP_1 && STEM_CAP <= u16::MAX as usize
-);
+const _: () = assert!(GROUP >= 1 && STEM_CAP <= u16::MAX as usize);
 
 const _: () = assert!(PAIR_CAP > 0 && PAIR_CAP <= u32::MAX as usize);
 const _: () = assert!(FRAME_CAP < u32::MAX as usize);
@@ -695,7 +699,9 @@ pub struct PairIndex {
     obs: [Vec3; FRAME_CAP],
     /// Original index (in the slice given to `build`) of each kept obstacle.
     obs_orig: [u32; FRAME_CAP],
-    /// Candidates (indices into `obs`) of the current pivot group and sub-group (build only).
+    /// The grid over `obs` and its items (indices into `obs`, by cell), and the candidates of
+    /// the current pivot group (build only).
+    grid: Grid,
     list1: [u32; FRAME_CAP],
     list2: [u32; FRAME_CAP],
     /// The kept pairs (`..n_pairs`, ≤ [`PAIR_CAP`]) in evaluation order; during a build, the
@@ -739,6 +745,7 @@ impl PairIndex {
             order: [0; STEM_CAP],
             obs: [Vec3::new(0.0, 0.0, 0.0); FRAME_CAP],
             obs_orig: [0; FRAME_CAP],
+            grid: Grid::new(),
             list1: [0; FRAME_CAP],
             list2: [0; FRAME_CAP],
             pairs: [Pair::ZERO; PAIR_BUF],
@@ -819,6 +826,20 @@ impl PairIndex {
         params: &UnveilParams,
         margin: f64,
     ) -> BuildStatus {
+        self.build_scan(p_c0, stem, obstacles, params, margin, GROUP_SCAN)
+    }
+
+    /// [`PairIndex::build`] with the survivors a group scans instead of walking the grid
+    /// (tests walk it with 0).
+    pub(crate) fn build_scan(
+        &mut self,
+        p_c0: Vec3,
+        stem: &[Vec3],
+        obstacles: &[Vec3],
+        params: &UnveilParams,
+        margin: f64,
+        scan_max: usize,
+    ) -> BuildStatus {
         self.clear();
         self.params = *params;
         self.margin = if margin.is_finite() && margin > 0.0 {
@@ -827,7 +848,7 @@ impl PairIndex {
             0.0
         };
         self.p_c0 = p_c0;
-        self.status = self.build_inner(stem, obstacles);
+        self.status = self.build_inner(stem, obstacles, scan_max);
         if self.status == BuildStatus::BadInput {
             self.n_pairs = 0;
         }
@@ -854,7 +875,7 @@ impl PairIndex {
         }
     }
 
-    fn build_inner(&mut self, stem: &[Vec3], obstacles: &[Vec3]) -> BuildStatus {
+    fn build_inner(&mut self, stem: &[Vec3], obstacles: &[Vec3], scan_max: usize) -> BuildStatus {
         let p_c0 = self.p_c0;
         self.trivial = stem.is_empty() || obstacles.is_empty();
         if stem.len() > STEM_CAP
@@ -949,96 +970,161 @@ impl PairIndex {
             return BuildStatus::Complete;
         }
 
-        // Levels 1 and 2 (pivot groups and sub-groups), then each pivot's exact test.
+        // The grid over the survivors; then each pivot group's tube (or each pivot's, when
+        // the group is wider than the tube), then each pivot's exact test.
         let keep_limit = self.margin + SLACK_EPS;
-        let mut len = 0usize;
-        // Set at the first cut of the candidate buffer: the largest pair kept by it; `limit`
-        // is its slack (or the margin's), what the slacks are first compared with.
-        let mut threshold: Option<Pair> = None;
-        let mut limit = keep_limit;
-        let range = (-reach, self.margin + 2.0 * SLACK_EPS);
-        let mut candidates = 0u64;
         let obs = &self.obs;
+        // The grid is built only when a walk needs it: few survivors are scanned instead.
+        let use_grid = n_kept > scan_max;
+        let axis0 = (c0 - p_c0).normalize();
+        let mut grid_ready = false;
+        let grid = &mut self.grid;
+        let items = &mut self.list1;
         let stem_buf = &self.stem;
         let order = &self.order;
-        let pairs = &mut self.pairs;
-        let mut g1 = 0usize;
-        while g1 < n_fin {
-            let e1 = (g1 + GROUP_1).min(n_fin);
-            let Some((c1, rho1)) = group_centre(stem_buf, order, g1, e1) else {
-                g1 = e1;
+        let list2 = &mut self.list2;
+        let mut sel = Selection {
+            pairs: &mut self.pairs,
+            count: &mut self.bucket_end,
+            len: 0,
+            threshold: None,
+            limit: keep_limit,
+            keep_limit,
+            lo: -reach,
+            candidates: 0,
+        };
+        // The groups in bit-reversed order: each next group lies between those already
+        // searched, so that a truncating frame's threshold falls fast and later tubes are
+        // thin. The kept set does not depend on the order (the buffer keeps the smallest in
+        // the total order).
+        let n_groups = n_fin.div_ceil(GROUP);
+        let bits = usize::BITS - n_groups.saturating_sub(1).leading_zeros();
+        let group_at = |i: usize| {
+            let g = if bits == 0 {
+                0
+            } else {
+                i.reverse_bits() >> (usize::BITS - bits)
+            };
+            (g < n_groups).then(|| (g * GROUP, ((g + 1) * GROUP).min(n_fin)))
+        };
+        // Whether the pivots walk the grid in two passes: first each one's own ray cells, to
+        // fill the buffer with near pairs and set its threshold, then the rest of each tube,
+        // thin by then. Chosen when the first group alone could overflow the buffer.
+        let mut two_pass = false;
+        for i in 0..(1usize << bits) {
+            let Some((from, to)) = group_at(i) else {
                 continue;
             };
-            let seg1 = Seg::new(p_c0, c1, big_r + rho1 + tol);
-            let n1 = seg1.cull(obs, 0..n_kept as u32, &mut self.list1);
-            let mut g2 = g1;
-            while g2 < e1 {
-                let e2 = (g2 + GROUP_2).min(e1);
-                let Some((c2, rho2)) = group_centre(stem_buf, order, g2, e2) else {
-                    g2 = e2;
-                    continue;
+            let Some((c, rho)) = group_centre(stem_buf, order, from, to) else {
+                continue;
+            };
+            // The tube of one pivot: its plain bound at the current limit.
+            let r = sel.limit + reach + tol;
+            let mut n2 = usize::MAX;
+            if rho <= r && sel.threshold.is_none() && !two_pass {
+                // One tube for the group (a pivot's segment point at λ is within λρ ≤ ρ of
+                // the central segment's), culled exactly to it: while nothing is cut, the
+                // group's pivots share one walk of the grid.
+                if use_grid && !grid_ready {
+                    grid.build(obs.get(..n_kept).unwrap_or(&[]), p_c0, axis0, items, list2);
+                    grid_ready = true;
+                }
+                let seg = Seg::new(p_c0, c, r + rho);
+                let mut n = 0usize;
+                let mut keep = |k: u32| {
+                    if obs.get(k as usize).is_some_and(|&p_o| seg.near(p_o)) {
+                        if let Some(x) = list2.get_mut(n) {
+                            *x = k;
+                        }
+                        n += 1;
+                    }
+                    r + rho
                 };
-                let seg2 = Seg::new(p_c0, c2, big_r + rho2 + tol);
-                let n2 = seg2.cull(obs, self.list1.iter().take(n1).copied(), &mut self.list2);
-                for &j in order.iter().take(e2).skip(g2) {
+                if use_grid {
+                    grid.tube(c, r + rho, Rings::All, &items[..], keep);
+                } else {
+                    for k in 0..n_kept as u32 {
+                        keep(k);
+                    }
+                }
+                n2 = n;
+            }
+            let pivots = to.saturating_sub(from);
+            if n2.saturating_mul(pivots) <= PAIR_BUF {
+                for &j in order.iter().take(to).skip(from) {
                     let Some(&p_s) = stem_buf.get(j as usize) else {
                         continue;
                     };
                     let ray = CaptureRay::new(p_c0, p_s);
-                    for &k in self.list2.iter().take(n2) {
-                        let Some(&p_o) = obs.get(k as usize) else {
-                            continue;
-                        };
-                        let slack = ray.slack_below(p_o, reach, limit);
-                        if !(slack <= keep_limit) {
-                            continue;
+                    for &k in list2.iter().take(n2) {
+                        if let Some(&p_o) = obs.get(k as usize) {
+                            sel.offer(ray.slack_below(p_o, reach, sel.limit), j as u32, k);
                         }
-                        candidates += 1;
-                        if slack > limit {
-                            // > the threshold's slack: refused without the total order.
-                            continue;
-                        }
-                        let pair = Pair {
-                            slack,
-                            j: j as u32,
-                            k,
-                        };
-                        if threshold.is_some_and(|t| !pair.less(&t)) {
-                            // ≥ the largest of PAIR_CAP smaller pairs already kept.
-                            continue;
-                        }
-                        if len >= PAIR_BUF {
-                            // Cut back to the PAIR_CAP smallest (see PAIR_BUF).
-                            threshold = cut_pairs(pairs, len, range, &mut self.bucket_end);
-                            limit = threshold.map_or(keep_limit, |t| t.slack.min(keep_limit));
-                            len = PAIR_CAP;
-                            if threshold.is_some_and(|t| !pair.less(&t)) {
-                                continue;
-                            }
-                        }
-                        if let Some(x) = pairs.get_mut(len) {
-                            *x = pair;
-                        }
-                        len += 1;
                     }
                 }
-                g2 = e2;
+                continue;
             }
-            g1 = e1;
+            if i == 0 && sel.threshold.is_none() {
+                two_pass = true;
+                break;
+            }
+            // Each pivot's own tube, shrinking as the buffer's threshold falls.
+            if !grid_ready {
+                grid.build(obs.get(..n_kept).unwrap_or(&[]), p_c0, axis0, items, list2);
+                grid_ready = true;
+            }
+            for &j in order.iter().take(to).skip(from) {
+                if let Some(&p_s) = stem_buf.get(j as usize) {
+                    let ray = CaptureRay::new(p_c0, p_s);
+                    grid.tube(p_s, r, Rings::All, &items[..], |k| {
+                        if let Some(&p_o) = obs.get(k as usize) {
+                            sel.offer(ray.slack_below(p_o, reach, sel.limit), j as u32, k);
+                        }
+                        sel.limit + reach + tol
+                    });
+                }
+            }
         }
+        if two_pass {
+            if !grid_ready {
+                grid.build(obs.get(..n_kept).unwrap_or(&[]), p_c0, axis0, items, list2);
+            }
+            for rings in [Rings::First, Rings::Rest] {
+                for i in 0..(1usize << bits) {
+                    let Some((from, to)) = group_at(i) else {
+                        continue;
+                    };
+                    for &j in order.iter().take(to).skip(from) {
+                        if let Some(&p_s) = stem_buf.get(j as usize) {
+                            let ray = CaptureRay::new(p_c0, p_s);
+                            let r = sel.limit + reach + tol;
+                            grid.tube(p_s, r, rings, &items[..], |k| {
+                                if let Some(&p_o) = obs.get(k as usize) {
+                                    sel.offer(ray.slack_below(p_o, reach, sel.limit), j as u32, k);
+                                }
+                                sel.limit + reach + tol
+                            });
+                        }
+                    }
+                }
+            }
+        }
+        let Selection {
+            pairs,
+            count,
+            len,
+            candidates,
+            limit,
+            ..
+        } = sel;
+        let range = (-reach, limit + 2.0 * SLACK_EPS);
         self.candidates = candidates;
         let truncated = candidates > PAIR_CAP as u64;
         if len > PAIR_CAP {
-            cut_pairs(pairs, len, range, &mut self.bucket_end);
+            cut_pairs(pairs, len, range, count);
         }
         let len = len.min(PAIR_CAP);
-        sort_pairs(
-            pairs,
-            len,
-            range,
-            &mut self.bucket_next,
-            &mut self.bucket_end,
-        );
+        sort_pairs(pairs, len, range, &mut self.bucket_next, count);
         // The largest kept slack bounds what truncation may have dropped.
         let max_kept = len
             .checked_sub(1)
@@ -1213,6 +1299,64 @@ impl PairIndex {
     }
 }
 
+/// The candidate buffer of one build (see [`PAIR_BUF`]): what every pivot's exact test offers
+/// its pairs to.
+struct Selection<'a> {
+    pairs: &'a mut [Pair; PAIR_BUF],
+    count: &'a mut [u32; SORT_BUCKETS],
+    len: usize,
+    /// Set at the first cut: the largest pair kept by it.
+    threshold: Option<Pair>,
+    /// What a slack must not exceed to be offered at all: the threshold's slack, or the
+    /// margin's before the first cut [m].
+    limit: f64,
+    keep_limit: f64,
+    /// The smallest slack there is: −(d_a + d_o) [m].
+    lo: f64,
+    /// Pairs with slack ≤ the margin offered: all of them until the first cut; after it,
+    /// those the shrinking tubes still reach (> [`PAIR_CAP`] either way).
+    candidates: u64,
+}
+
+impl Selection<'_> {
+    /// Offers the pair (`slack`, j, k): kept when it is among the [`PAIR_CAP`] smallest so far
+    /// in the total order (slack, j, k). Bounded work: O(1) amortised (a cut of the buffer,
+    /// O([`PAIR_BUF`] + [`SORT_BUCKETS`]), frees [`PAIR_CAP`] places).
+    #[inline]
+    fn offer(&mut self, slack: f64, j: u32, k: u32) {
+        if !(slack <= self.keep_limit) {
+            return;
+        }
+        self.candidates += 1;
+        if slack > self.limit {
+            // > the threshold's slack: refused without the total order.
+            return;
+        }
+        let pair = Pair { slack, j, k };
+        if self.threshold.is_some_and(|t| !pair.less(&t)) {
+            // ≥ the largest of PAIR_CAP smaller pairs already kept.
+            return;
+        }
+        if self.len >= PAIR_BUF {
+            // Cut back to the PAIR_CAP smallest (see PAIR_BUF); the buckets span the slacks
+            // the buffer can hold.
+            let range = (self.lo, self.limit + 2.0 * SLACK_EPS);
+            self.threshold = cut_pairs(self.pairs, self.len, range, self.count);
+            self.limit = self
+                .threshold
+                .map_or(self.keep_limit, |t| t.slack.min(self.keep_limit));
+            self.len = PAIR_CAP;
+            if self.threshold.is_some_and(|t| !pair.less(&t)) {
+                return;
+            }
+        }
+        if let Some(x) = self.pairs.get_mut(self.len) {
+            *x = pair;
+        }
+        self.len += 1;
+    }
+}
+
 /// A segment a → b with a culling radius: [`Seg::near`] is true when a point lies within
 /// `radius` of it (squared distances, no sqrt; NaN points are never near).
 #[derive(Clone, Copy, Debug)]
@@ -1243,21 +1387,6 @@ impl Seg {
         let t = t.max(0.0).min(1.0);
         let d = aq - self.ab * t;
         d.dot(&d) <= self.r2
-    }
-
-    /// Writes to `out`, in order, the obstacle indices of `from` that are [`Seg::near`];
-    /// returns how many there are. Bounded work: O(number of indices in `from`).
-    fn cull(&self, obs: &[Vec3], from: impl Iterator<Item = u32>, out: &mut [u32]) -> usize {
-        let mut n = 0usize;
-        for k in from {
-            if obs.get(k as usize).is_some_and(|&p_o| self.near(p_o)) {
-                if let Some(x) = out.get_mut(n) {
-                    *x = k;
-                }
-                n += 1;
-            }
-        }
-        n
     }
 }
 

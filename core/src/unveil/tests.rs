@@ -412,11 +412,11 @@ fn buffer_cuts_keep_exactly_the_smallest_pairs_in_total_order() {
                 }
             }
             all.sort_by(|a, b| a.0.total_cmp(&b.0).then((a.1, a.2).cmp(&(b.1, b.2))));
-            // Exact until the buffer's first cut, an upper bound after it.
+            // Exact until the buffer's first cut; beyond PAIR_CAP after it.
             if all.len() <= PAIR_BUF {
                 assert_eq!(ix.candidates(), all.len() as u64, "{n_s}x{n_o}x{dup}");
             } else {
-                assert!(ix.candidates() >= all.len() as u64, "{n_s}x{n_o}x{dup}");
+                assert!(ix.candidates() > PAIR_CAP as u64, "{n_s}x{n_o}x{dup}");
             }
             counts.push(all.len());
             all.truncate(PAIR_CAP);
@@ -758,7 +758,7 @@ fn pivot_groups_keep_exactly_the_pairs_within_the_margin() {
         let reach = p.d_a + p.d_o;
         for case in 0..60 {
             let margin = [0.005, 0.02, 0.03][case % 3];
-            let n_s = [GROUP_2 + 1, GROUP_1 + 3, 300][(case / 3) % 3];
+            let n_s = [GROUP + 1, 8 * GROUP + 3, 300][(case / 3) % 3];
             let n_o = (15_000 / n_s).min(1500);
             let mut s = scene_frac(&mut rng, n_s, n_o, 0.05, 0.3);
             match case % 4 {
@@ -785,7 +785,9 @@ fn pivot_groups_keep_exactly_the_pairs_within_the_margin() {
                 }
                 _ => s.stem[n_s / 2] = Vec3::new(f64::NAN, 0.0, 0.0),
             }
-            ix.build(s.p_c, &s.stem, &s.obs, &p, margin);
+            // Odd cases walk the grid instead of scanning the survivors.
+            let scan = if case % 2 == 1 { 0 } else { GROUP_SCAN };
+            ix.build_scan(s.p_c, &s.stem, &s.obs, &p, margin, scan);
             let mut expect: Vec<(usize, usize)> = Vec::new();
             for (j, &p_s) in s.stem.iter().enumerate() {
                 for (k, &p_o) in s.obs.iter().enumerate() {
@@ -983,4 +985,91 @@ fn reach_slack_is_a_valid_and_tight_bound() {
         }
     }
     assert!(tighter > 5000, "{tighter}");
+}
+
+/// Brute force of the build: every pair with slack ≤ margin (+ SLACK_EPS), sorted by the
+/// total order (slack, j, k), cut to PAIR_CAP.
+fn brute_kept(
+    p_c: Vec3,
+    stem: &[Vec3],
+    obs: &[Vec3],
+    p: &UnveilParams,
+    margin: f64,
+) -> (Vec<(f64, usize, usize)>, usize) {
+    let mut all = Vec::new();
+    for (j, &p_s) in stem.iter().enumerate() {
+        for (k, &p_o) in obs.iter().enumerate() {
+            let sl = reach_slack(p_o, p_c, p_s, p.d_a + p.d_o);
+            if sl <= margin + SLACK_EPS {
+                all.push((sl, j, k));
+            }
+        }
+    }
+    all.sort_by(|a, b| a.0.total_cmp(&b.0).then((a.1, a.2).cmp(&(b.1, b.2))));
+    let n = all.len();
+    all.truncate(PAIR_CAP);
+    (all, n)
+}
+
+/// Frames with more survivors than [`GROUP_SCAN`] walk the view grid: crowded along every
+/// ray (the bench's adversarial frame in small: truncating, two passes), spread around the
+/// stem (complete, the groups' walks), with obstacles behind and beside the camera (the near
+/// cell) and duplicated obstacles (ties): the kept pairs are the brute force's, in order.
+#[test]
+fn grid_walks_keep_exactly_the_brute_force_pairs() {
+    big_stack(|| {
+        let mut rng = Rng(0xBA55_0021);
+        let mut ix = Box::new(PairIndex::new());
+        let p = PAPER;
+        let margin = 0.02;
+        let p_c = Vec3::new(0.1, -0.2, 0.3);
+        let mut truncated = 0;
+        for case in 0..6 {
+            let n_s = [120, 300, 64][case % 3];
+            let centre = p_c + Vec3::new(0.0, 0.3, 0.0);
+            let stem: Vec<Vec3> = (0..n_s)
+                .map(|i| {
+                    let s = i as f64 / n_s as f64 - 0.5;
+                    centre + Vec3::new(rng.range(-0.002, 0.002), 0.0, 0.07 * s)
+                })
+                .collect();
+            let mut obs: Vec<Vec3> = Vec::new();
+            while obs.len() < GROUP_SCAN + 1500 {
+                let q = match (case / 3, obs.len() % 10) {
+                    // Behind or beside the camera, and very near it.
+                    (_, 0) => p_c + rng.vec(0.03),
+                    // Crowded: within d_a of a ray, in its last 6 cm.
+                    (0, _) => {
+                        let p_s = stem[(rng.next_u64() % n_s as u64) as usize];
+                        let ray = p_s - p_c;
+                        let lam = 1.0 - rng.range(0.05, 0.95) * 0.06 / ray.norm();
+                        p_c + ray * lam + rng.unit() * (p.d_a * rng.f())
+                    }
+                    // Spread around the stem.
+                    _ => centre + rng.vec(0.08),
+                };
+                obs.push(q);
+                if obs.len().is_multiple_of(7) {
+                    obs.push(q);
+                }
+            }
+            let st = ix.build(p_c, &stem, &obs, &p, margin);
+            let (expect, n) = brute_kept(p_c, &stem, &obs, &p, margin);
+            let kept: Vec<(f64, usize, usize)> = ix.pairs().collect();
+            assert_eq!(kept, expect, "case {case}: {n} qualifying");
+            // The same frame with every group walking the grid.
+            ix.build_scan(p_c, &stem, &obs, &p, margin, 0);
+            let kept: Vec<(f64, usize, usize)> = ix.pairs().collect();
+            assert_eq!(kept, expect, "case {case}: {n} qualifying");
+            if n > PAIR_CAP {
+                truncated += 1;
+                assert_eq!(st, BuildStatus::Truncated, "case {case}");
+                assert!(ix.candidates() > PAIR_CAP as u64);
+            } else {
+                assert_eq!(st, BuildStatus::Complete, "case {case}");
+                assert_eq!(ix.candidates(), n as u64);
+            }
+        }
+        assert!(truncated >= 2, "{truncated}");
+    });
 }
