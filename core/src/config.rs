@@ -340,56 +340,37 @@ fn end<'de, A: serde::de::SeqAccess<'de>>(
     }
 }
 
-impl<'de> Deserialize<'de> for CellCapsule {
-    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        struct V;
-        impl<'de> serde::de::Visitor<'de> for V {
-            type Value = CellCapsule;
-            fn expecting(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-                f.write_str("[name, a, b, radius]")
-            }
-            fn visit_seq<A: serde::de::SeqAccess<'de>>(
-                self,
-                mut s: A,
-            ) -> Result<CellCapsule, A::Error> {
-                let c = CellCapsule {
-                    name: next(&mut s, 0, &self)?,
-                    a: next(&mut s, 1, &self)?,
-                    b: next(&mut s, 2, &self)?,
-                    radius: next(&mut s, 3, &self)?,
-                };
-                end(&mut s, 4, &self)?;
-                Ok(c)
+/// `Deserialize` for a cell shape written as a JSON array of its fields in order (`expecting`
+/// names them for the error message): exactly that many elements, each read as its field's type.
+macro_rules! deserialize_from_array {
+    ($ty:ident, $expecting:literal, $len:literal, [$($field:ident: $i:literal),+]) => {
+        impl<'de> Deserialize<'de> for $ty {
+            fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+                struct V;
+                impl<'de> serde::de::Visitor<'de> for V {
+                    type Value = $ty;
+                    fn expecting(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+                        f.write_str($expecting)
+                    }
+                    fn visit_seq<A: serde::de::SeqAccess<'de>>(
+                        self,
+                        mut s: A,
+                    ) -> Result<$ty, A::Error> {
+                        let v = $ty {
+                            $($field: next(&mut s, $i, &self)?,)+
+                        };
+                        end(&mut s, $len, &self)?;
+                        Ok(v)
+                    }
+                }
+                d.deserialize_tuple($len, V)
             }
         }
-        d.deserialize_tuple(4, V)
-    }
+    };
 }
 
-impl<'de> Deserialize<'de> for CellHalfSpace {
-    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        struct V;
-        impl<'de> serde::de::Visitor<'de> for V {
-            type Value = CellHalfSpace;
-            fn expecting(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-                f.write_str("[name, point, normal]")
-            }
-            fn visit_seq<A: serde::de::SeqAccess<'de>>(
-                self,
-                mut s: A,
-            ) -> Result<CellHalfSpace, A::Error> {
-                let h = CellHalfSpace {
-                    name: next(&mut s, 0, &self)?,
-                    point: next(&mut s, 1, &self)?,
-                    normal: next(&mut s, 2, &self)?,
-                };
-                end(&mut s, 3, &self)?;
-                Ok(h)
-            }
-        }
-        d.deserialize_tuple(3, V)
-    }
-}
+deserialize_from_array!(CellCapsule, "[name, a, b, radius]", 4, [name: 0, a: 1, b: 2, radius: 3]);
+deserialize_from_array!(CellHalfSpace, "[name, point, normal]", 3, [name: 0, point: 1, normal: 2]);
 
 /// A `Copy` list of at most `N` items (a fixed array and a count), read from a JSON array; more
 /// than `N` elements is a parse error.
