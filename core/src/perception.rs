@@ -95,6 +95,20 @@ pub struct Percept {
     pub free: Option<FreeSpace>,
 }
 
+/// One accessor per result field: `stage.how: field: T` reads `field` of the stage's result
+/// (`map` for a plain field, `and_then` for one that is itself optional), `None` when that
+/// stage did not run.
+macro_rules! percept_accessors {
+    ($($(#[$doc:meta])* $stage:ident.$how:ident: $field:ident: $t:ty,)+) => {
+        $(
+            $(#[$doc])*
+            pub fn $field(&self) -> Option<$t> {
+                self.$stage.$how(|s| s.$field)
+            }
+        )+
+    };
+}
+
 impl Percept {
     fn new(status: PerceptStatus, frame: &Frame) -> Self {
         Percept {
@@ -110,35 +124,19 @@ impl Percept {
             free: None,
         }
     }
-    /// p_sb [m].
-    pub fn p_sb(&self) -> Option<Vec3> {
-        self.stem.map(|s| s.p_sb)
-    }
-    pub fn n_st(&self) -> Option<Vec3> {
-        self.stem.map(|s| s.n_st)
-    }
-    pub fn n_sb(&self) -> Option<Vec3> {
-        self.stem.map(|s| s.n_sb)
-    }
-    /// l_t, l_b, l [m].
-    pub fn l_t(&self) -> Option<f64> {
-        self.stem.map(|s| s.l_t)
-    }
-    pub fn l_b(&self) -> Option<f64> {
-        self.stem.map(|s| s.l_b)
-    }
-    pub fn l(&self) -> Option<f64> {
-        self.stem.map(|s| s.l)
-    }
-    pub fn plane_normal(&self) -> Option<Vec3> {
-        self.free.and_then(|f| f.plane_normal)
-    }
-    /// p_gd [m].
-    pub fn p_gd(&self) -> Option<Vec3> {
-        self.free.and_then(|f| f.p_gd)
-    }
-    pub fn n_c(&self) -> Option<Vec3> {
-        self.free.and_then(|f| f.n_c)
+    percept_accessors! {
+        /// p_sb [m].
+        stem.map: p_sb: Vec3,
+        stem.map: n_st: Vec3,
+        stem.map: n_sb: Vec3,
+        /// l_t, l_b, l [m].
+        stem.map: l_t: f64,
+        stem.map: l_b: f64,
+        stem.map: l: f64,
+        free.and_then: plane_normal: Vec3,
+        /// p_gd [m].
+        free.and_then: p_gd: Vec3,
+        free.and_then: n_c: Vec3,
     }
 }
 
@@ -246,7 +244,7 @@ pub(crate) mod tests {
         let tip = joint + Vec3::new(0.012, 0.003, -0.033);
         let noise = |rng: &mut Rng, s: f64| Vec3::new(rng.normal(), rng.normal(), rng.normal()) * s;
         for _ in 0..200 {
-            let t = rng.f64();
+            let t = rng.uniform();
             let p = if t < 0.5 {
                 p_sb + (joint - p_sb) * (2.0 * t)
             } else {
@@ -429,7 +427,7 @@ pub(crate) mod tests {
             u.y = -u.y.abs();
             let _ = f.push(p_sb + u * 0.05, false);
             let a = rng.range(0.0, core::f64::consts::TAU);
-            let r = 0.05 * libm::sqrt(rng.f64());
+            let r = 0.05 * libm::sqrt(rng.uniform());
             let _ = f.push(
                 p_sb + Vec3::new(r * libm::cos(a), 0.0, r * libm::sin(a)),
                 false,
