@@ -182,6 +182,21 @@ fn angle_between(a: &Vec3, b: &Vec3) -> f64 {
     libm::atan2(a.cross(b).norm(), a.dot(b))
 }
 
+/// Perception buffers prepared for `cfg.perception` (the Fibonacci directions of the
+/// free-space search), for [`Controller::new`] and [`FramePreparer::new`]. Inlined, so that the
+/// ≈ 1.4 MB value is built in the caller's frame rather than copied out of another.
+#[inline(always)]
+fn prepared_scratch(cfg: &Config) -> Result<PerceptionScratch, ControllerError> {
+    let mut scratch = PerceptionScratch::new();
+    scratch.prepare(&cfg.perception).map_err(|_| {
+        ControllerError::Config(crate::config::ConfigError::Invalid {
+            field: "perception.fib_samples",
+            rule: "must be in 2..=2048",
+        })
+    })?;
+    Ok(scratch)
+}
+
 impl Controller {
     /// Builds a controller from a configuration (validated again here) and the task's initial
     /// ROI center `p_r0` [m] (e.g. the grape, from a detector). Starts in Reach.
@@ -190,13 +205,7 @@ impl Controller {
         if !finite_all(p_r0.as_slice()) {
             return Err(ControllerError::NonFiniteRoiCenter);
         }
-        let mut scratch = PerceptionScratch::new();
-        scratch.prepare(&cfg.perception).map_err(|_| {
-            ControllerError::Config(crate::config::ConfigError::Invalid {
-                field: "perception.fib_samples",
-                rule: "must be in 2..=2048",
-            })
-        })?;
+        let scratch = prepared_scratch(cfg)?;
         Ok(Controller {
             cfg: *cfg,
             kin_c: ArmKinematics::new(&cfg.arms.camera),

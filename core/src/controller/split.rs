@@ -72,13 +72,7 @@ impl FramePreparer {
     /// From a configuration, validated here as [`Controller::new`] does.
     pub fn new(cfg: &Config) -> Result<Self, ControllerError> {
         cfg.validate().map_err(ControllerError::Config)?;
-        let mut scratch = PerceptionScratch::new();
-        scratch.prepare(&cfg.perception).map_err(|_| {
-            ControllerError::Config(crate::config::ConfigError::Invalid {
-                field: "perception.fib_samples",
-                rule: "must be in 2..=2048",
-            })
-        })?;
+        let scratch = super::prepared_scratch(cfg)?;
         Ok(FramePreparer {
             perception: cfg.perception,
             camera_arm: cfg.camera_arm,
