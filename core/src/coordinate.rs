@@ -105,6 +105,13 @@ pub struct PrecutErrors {
     pub distance_over_r: f64,
 }
 
+/// Whether the live stem alignment angle(y_g, s_live) [rad] is under
+/// `coordination.tol_alignment_live` (NaN never passes): the live-stem part of the pre-cut state
+/// (issue 14), for [`PrecutErrors`] and for a caller that reports it.
+pub fn alignment_live_within(alignment_live: f64, c: &Coordination) -> bool {
+    alignment_live < c.tol_alignment_live
+}
+
 impl PrecutErrors {
     /// True when every error but the force is under its tolerance (NaN never passes): the
     /// per-cycle part of the pre-cut state; the force is judged on a window's statistic
@@ -112,7 +119,7 @@ impl PrecutErrors {
     pub fn within_geometry(&self, c: &Coordination) -> bool {
         self.position < c.tol_position
             && self.alignment < c.tol_alignment
-            && self.alignment_live < c.tol_alignment_live
+            && alignment_live_within(self.alignment_live, c)
             && self.theta < c.tol_theta
             && self.distance_over_r < c.tol_distance
     }
@@ -121,7 +128,7 @@ impl PrecutErrors {
     pub fn within(&self, c: &Coordination) -> bool {
         self.position < c.tol_position
             && self.alignment < c.tol_alignment
-            && self.alignment_live < c.tol_alignment_live
+            && alignment_live_within(self.alignment_live, c)
             && self.force < c.tol_force
             && self.theta < c.tol_theta
             && self.distance_over_r < c.tol_distance

@@ -62,9 +62,9 @@ impl CoreBrain {
             position_error: g(tel.position_error),
             alignment: g(tel.alignment),
             alignment_live: tel.alignment_live,
-            alignment_live_ok: tel
-                .alignment_live
-                .map(|a| a < self.ctl.config().coordination.tol_alignment_live),
+            alignment_live_ok: tel.alignment_live.map(|a| {
+                precut_core::coordinate::alignment_live_within(a, &self.ctl.config().coordination)
+            }),
             force: g(tel.force_along_n_c),
             arm_clearance: finite(tel.clearance.min_arm.distance),
             cell_clearance: finite(tel.clearance.min_cell.distance),
