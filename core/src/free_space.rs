@@ -761,7 +761,7 @@ mod tests {
             .collect();
         for _ in 0..20_000 {
             let a = rng.range(0.0, core::f64::consts::TAU);
-            let r = 0.9 * l * libm::sqrt(rng.f64());
+            let r = 0.9 * l * libm::sqrt(rng.uniform());
             front.push(p_sb + Vec3::new(r * libm::cos(a), 0.0, r * libm::sin(a)));
         }
         let f = compute(p_sb, l, l, &front, p_c, p_g, 50, &mut s);

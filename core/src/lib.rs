@@ -24,6 +24,7 @@
 //! - [`fibonacci`]: the spherical Fibonacci samples and their exact inverse mapping.
 //! - [`free_space`]: eq. (3), obstacles, plane, free space F, p_gd (exact argmax-min), n_c.
 //! - [`perception`]: one frame → stem model → free space (§III-A end to end).
+//! - [`splitmix`]: the seeded generator of the campaign plan, the benchmark inputs and the tests.
 #![no_std]
 #![forbid(unsafe_code)]
 
@@ -45,6 +46,7 @@ pub mod perception;
 pub mod plausible;
 pub mod reach;
 pub mod safety;
+pub mod splitmix;
 pub mod stem;
 pub mod unveil;
 

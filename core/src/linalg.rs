@@ -177,26 +177,16 @@ pub fn mean_cov(pts: &[Vec3]) -> Option<(Vec3, Matrix3<f64>)> {
 
 #[cfg(test)]
 pub(crate) mod test_rng {
-    //! A tiny seeded PRNG (splitmix64) for the property tests of the perception modules.
+    //! The seeded generator ([`crate::splitmix`]) with the draws the property tests of the
+    //! perception modules use.
     use crate::Vec3;
 
-    pub struct Rng(pub u64);
+    pub use crate::splitmix::SplitMix64 as Rng;
 
     impl Rng {
-        pub fn next_u64(&mut self) -> u64 {
-            self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-            let mut z = self.0;
-            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-            z ^ (z >> 31)
-        }
-        /// Uniform in [0, 1).
-        pub fn f64(&mut self) -> f64 {
-            (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
-        }
         /// Uniform in [lo, hi).
         pub fn range(&mut self, lo: f64, hi: f64) -> f64 {
-            lo + (hi - lo) * self.f64()
+            lo + (hi - lo) * self.uniform()
         }
         pub fn below(&mut self, n: usize) -> usize {
             (self.next_u64() % n as u64) as usize
@@ -205,7 +195,7 @@ pub(crate) mod test_rng {
         pub fn normal(&mut self) -> f64 {
             let mut s = 0.0;
             for _ in 0..12 {
-                s += self.f64();
+                s += self.uniform();
             }
             s - 6.0
         }

@@ -349,7 +349,7 @@ mod tests {
             let n = 50 + rng.below(200);
             let pts: Vec<Vec3> = (0..n)
                 .map(|_| {
-                    a + dir * (len * rng.f64())
+                    a + dir * (len * rng.uniform())
                         + Vec3::new(rng.normal(), rng.normal(), rng.normal()) * sigma
                 })
                 .collect();

@@ -4,11 +4,12 @@
 //!
 //! No law of the paper is here: the geometry is built from the core's forward kinematics (the
 //! camera pose at the chosen joints) and seeded random points. Everything is deterministic for a
-//! given seed (a SplitMix64/xorshift generator, no `std` randomness).
+//! given seed (the core's SplitMix64 generator, no `std` randomness).
 
 use precut_core::cloud::{Frame, FRAME_CAP, STEM_CAP};
 use precut_core::config::Config;
 use precut_core::kinematics::ArmKinematics;
+use precut_core::splitmix::SplitMix64;
 use precut_core::Vec3;
 
 /// The paper's configuration (`fixtures/config/paper.json`), compiled in.
@@ -35,26 +36,22 @@ pub const MOCKUP_P_G: [f64; 3] = [0.56, 0.44, 0.36];
 /// Camera frame rate of the D415 in the lab set-up [Hz].
 pub const FPS: f64 = 30.0;
 
-/// A small seeded generator (SplitMix64): deterministic, no dependency.
+/// A small seeded generator ([`SplitMix64`]) with the draws of the synthetic inputs.
 #[derive(Clone, Debug)]
-pub struct Rng(u64);
+pub struct Rng(SplitMix64);
 
 impl Rng {
     /// A generator for `seed`.
     pub fn new(seed: u64) -> Self {
-        Rng(seed ^ 0x9E37_79B9_7F4A_7C15)
+        Rng(SplitMix64(seed ^ 0x9E37_79B9_7F4A_7C15))
     }
     /// The next 64 random bits.
     pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
+        self.0.next_u64()
     }
     /// Uniform in [0, 1).
     pub fn unit(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+        self.0.uniform()
     }
     /// Uniform in [a, b).
     pub fn range(&mut self, a: f64, b: f64) -> f64 {

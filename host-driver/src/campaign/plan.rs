@@ -573,40 +573,26 @@ pub struct PlanRequest {
     pub duration_s: Option<f64>,
 }
 
-/// SplitMix64: a small deterministic generator for the plan's draws (not the simulator's).
-#[derive(Clone, Debug)]
-pub struct SplitMix64(pub u64);
+/// The plan's draws (not the simulator's) come from [`SplitMix64`].
+pub use precut_core::splitmix::SplitMix64;
 
-impl SplitMix64 {
-    pub fn next_u64(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    /// Uniform in [0, 1) with 53 random bits.
-    pub fn uniform(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
-    }
-    /// A unit vector uniform on the sphere, by rejection from the cube (only `sqrt`, which
-    /// IEEE 754 rounds exactly: the same bits on every platform). The loop accepts with
-    /// probability π/6 per draw; after 64 rejections (probability < 1e-20) it returns +x.
-    pub fn unit_vector(&mut self) -> [f64; 3] {
-        for _ in 0..64 {
-            let v = [
-                2.0 * self.uniform() - 1.0,
-                2.0 * self.uniform() - 1.0,
-                2.0 * self.uniform() - 1.0,
-            ];
-            let r2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
-            if r2 > 1e-6 && r2 <= 1.0 {
-                let r = r2.sqrt();
-                return [v[0] / r, v[1] / r, v[2] / r];
-            }
+/// A unit vector uniform on the sphere, drawn from `rng` by rejection from the cube (only
+/// `sqrt`, which IEEE 754 rounds exactly: the same bits on every platform). The loop accepts
+/// with probability π/6 per draw; after 64 rejections (probability < 1e-20) it returns +x.
+pub fn unit_vector(rng: &mut SplitMix64) -> [f64; 3] {
+    for _ in 0..64 {
+        let v = [
+            2.0 * rng.uniform() - 1.0,
+            2.0 * rng.uniform() - 1.0,
+            2.0 * rng.uniform() - 1.0,
+        ];
+        let r2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
+        if r2 > 1e-6 && r2 <= 1.0 {
+            let r = r2.sqrt();
+            return [v[0] / r, v[1] / r, v[2] / r];
         }
-        [1.0, 0.0, 0.0]
     }
+    [1.0, 0.0, 0.0]
 }
 
 /// FNV-1a of `parts` joined by 0 bytes: the seed of a draw from its purpose.
@@ -633,7 +619,7 @@ fn direction(scene: &str, seed: u64, f: &Factor) -> [f64; 3] {
         &seed.to_le_bytes(),
         f.name.as_bytes(),
     ]);
-    SplitMix64(s).unit_vector()
+    unit_vector(&mut SplitMix64(s))
 }
 
 /// The plan for `req`: tasks in a fixed order (scene, then nominal, sweeps, joint sample).
@@ -875,7 +861,7 @@ mod tests {
         let mut r = SplitMix64(7);
         let mut mean = [0.0; 3];
         for _ in 0..4000 {
-            let v = r.unit_vector();
+            let v = unit_vector(&mut r);
             assert!((norm3(&v) - 1.0).abs() < 1e-12);
             for k in 0..3 {
                 mean[k] += v[k] / 4000.0;
