@@ -451,9 +451,60 @@ impl McapFile {
 pub struct McapSink {
     tx: Option<std::sync::mpsc::SyncSender<Event>>,
     meta_tx: std::sync::mpsc::Sender<(String, BTreeMap<String, String>)>,
+    writer: WriterThread,
+}
+
+/// A writer thread and its file: written as `tmp`, moved to `path` once complete. Dropped
+/// before [`WriterThread::finish`] (an error elsewhere), it waits for the thread and leaves no
+/// partial file; the owner first tells the thread to stop.
+pub(crate) struct WriterThread {
     join: Option<std::thread::JoinHandle<Result<WriteStats>>>,
     tmp: PathBuf,
     path: PathBuf,
+}
+
+impl WriterThread {
+    pub(crate) fn new(
+        join: std::thread::JoinHandle<Result<WriteStats>>,
+        tmp: PathBuf,
+        path: &Path,
+    ) -> Self {
+        WriterThread {
+            join: Some(join),
+            tmp,
+            path: path.to_path_buf(),
+        }
+    }
+
+    /// Waits for the thread (told to stop by its owner) and moves the complete file into
+    /// place, with its size in `bytes`; on the thread's error removes the partial file.
+    pub(crate) fn finish(&mut self) -> Result<WriteStats> {
+        let r = match self.join.take().map(|j| j.join()) {
+            Some(Ok(r)) => r,
+            _ => Err(anyhow::anyhow!("the MCAP writer thread panicked")),
+        };
+        match r {
+            Ok(mut stats) => {
+                std::fs::rename(&self.tmp, &self.path)
+                    .with_context(|| format!("cannot write {}", self.path.display()))?;
+                stats.bytes = std::fs::metadata(&self.path).map(|m| m.len()).unwrap_or(0);
+                Ok(stats)
+            }
+            Err(e) => {
+                let _ = std::fs::remove_file(&self.tmp);
+                Err(e.context(format!("writing {}", self.path.display())))
+            }
+        }
+    }
+}
+
+impl Drop for WriterThread {
+    fn drop(&mut self) {
+        if let Some(j) = self.join.take() {
+            let _ = j.join();
+            let _ = std::fs::remove_file(&self.tmp);
+        }
+    }
 }
 
 impl McapSink {
@@ -497,9 +548,7 @@ impl McapSink {
         Ok(McapSink {
             tx: Some(tx),
             meta_tx,
-            join: Some(join),
-            tmp,
-            path: path.to_path_buf(),
+            writer: WriterThread::new(join, tmp, path),
         })
     }
 
@@ -517,33 +566,15 @@ impl McapSink {
     /// Closes the queue, waits for the writer, and moves the complete file into place.
     pub fn finish(mut self) -> Result<WriteStats> {
         self.tx = None;
-        let r = match self.join.take().map(|j| j.join()) {
-            Some(Ok(r)) => r,
-            _ => Err(anyhow::anyhow!("the MCAP writer thread panicked")),
-        };
-        match r {
-            Ok(mut stats) => {
-                std::fs::rename(&self.tmp, &self.path)
-                    .with_context(|| format!("cannot write {}", self.path.display()))?;
-                stats.bytes = std::fs::metadata(&self.path).map(|m| m.len()).unwrap_or(0);
-                Ok(stats)
-            }
-            Err(e) => {
-                let _ = std::fs::remove_file(&self.tmp);
-                Err(e.context(format!("writing {}", self.path.display())))
-            }
-        }
+        self.writer.finish()
     }
 }
 
 impl Drop for McapSink {
     fn drop(&mut self) {
-        // Not finished (an error elsewhere): stop the writer and leave no partial file.
+        // Not finished (an error elsewhere): stop the writer; `writer` then waits for it and
+        // leaves no partial file.
         self.tx = None;
-        if let Some(j) = self.join.take() {
-            let _ = j.join();
-            let _ = std::fs::remove_file(&self.tmp);
-        }
     }
 }
 

@@ -10,7 +10,7 @@
 //! other: the obstacle and free-space labels need a second perception of the frame, which
 //! the run does not spend).
 
-use super::{label, CycleSample, Event, Geometry, McapFile, WriteStats, QUEUE_CAP};
+use super::{label, CycleSample, Event, Geometry, McapFile, WriteStats, WriterThread, QUEUE_CAP};
 use crate::report::trace::TraceRow;
 use anyhow::{Context, Result};
 use precut_core::cloud::Frame;
@@ -132,9 +132,7 @@ pub struct RunMcap {
     ring: Arc<Ring>,
     frames: FrameTap,
     stop: Arc<AtomicBool>,
-    join: Option<std::thread::JoinHandle<Result<WriteStats>>>,
-    tmp: PathBuf,
-    path: PathBuf,
+    writer: WriterThread,
 }
 
 /// The simulator's trace row of one command (phase names and undefined grasp quantities as
@@ -237,9 +235,7 @@ impl RunMcap {
                 dropped: Arc::new(AtomicU64::new(0)),
             },
             stop,
-            join: Some(join),
-            tmp,
-            path: path.to_path_buf(),
+            writer: WriterThread::new(join, tmp, path),
         })
     }
 
@@ -261,21 +257,7 @@ impl RunMcap {
     /// After the loop: drains what is left, completes the file and moves it into place.
     pub fn finish(mut self) -> Result<RunMcapStats> {
         self.stop.store(true, Ordering::Release);
-        let r = match self.join.take().map(|j| j.join()) {
-            Some(Ok(r)) => r,
-            _ => Err(anyhow::anyhow!("the MCAP writer thread panicked")),
-        };
-        let written = match r {
-            Ok(s) => s,
-            Err(e) => {
-                let _ = std::fs::remove_file(&self.tmp);
-                return Err(e.context(format!("writing {}", self.path.display())));
-            }
-        };
-        std::fs::rename(&self.tmp, &self.path)
-            .with_context(|| format!("cannot write {}", self.path.display()))?;
-        let mut written = written;
-        written.bytes = std::fs::metadata(&self.path).map(|m| m.len()).unwrap_or(0);
+        let written = self.writer.finish()?;
         Ok(RunMcapStats {
             written,
             cycles_dropped: self.ring.dropped.load(Ordering::Relaxed),
@@ -286,11 +268,9 @@ impl RunMcap {
 
 impl Drop for RunMcap {
     fn drop(&mut self) {
+        // Not finished (an error elsewhere): stop the writer; `writer` then waits for it and
+        // leaves no partial file.
         self.stop.store(true, Ordering::Release);
-        if let Some(j) = self.join.take() {
-            let _ = j.join();
-            let _ = std::fs::remove_file(&self.tmp);
-        }
     }
 }
 
