@@ -34,6 +34,24 @@ fn err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
     anyhow!("plotting: {e:?}")
 }
 
+/// Draws the legend (upper right, labels at `font_px`) and writes the image.
+fn legend_and_present<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    root: &DrawingArea<DB, plotters::coord::Shift>,
+    font_px: u32,
+) -> Result<()> {
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .label_font(("sans-serif", font_px))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(err)?;
+    root.present().map_err(err)?;
+    Ok(())
+}
+
 /// One time series: name, color, points.
 struct Line<'a> {
     name: &'a str,
@@ -135,16 +153,7 @@ fn time_plot(
                 PathElement::new(vec![(x, y), (x + 24, y)], green.stroke_width(3))
             });
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .label_font(("sans-serif", 18))
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()
-        .map_err(err)?;
-    root.present().map_err(err)?;
-    Ok(())
+    legend_and_present(&mut chart, &root, 18)
 }
 
 /// Keeps every k-th row so that a plot has at most ~4,000 points per line.
@@ -476,16 +485,7 @@ pub fn fig2(path: &Path, v: &FreeSpaceView) -> Result<()> {
             .label("target p_gd")
             .legend(move |(x, y)| TriangleMarker::new((x + 10, y), 6, s));
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .label_font(("sans-serif", 16))
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()
-        .map_err(err)?;
-    root.present().map_err(err)?;
-    Ok(())
+    legend_and_present(&mut chart, &root, 16)
 }
 
 /// Writes every figure into `dir`; returns how many files it wrote.
