@@ -189,32 +189,15 @@ impl Register {
     }
 
     fn info(self) -> VarInfo {
-        match self {
-            Register::InputInt(_) => VarInfo {
-                ty: Int32,
-                dir: Input,
-            },
-            Register::InputDouble(_) => VarInfo {
-                ty: Double,
-                dir: Input,
-            },
-            Register::InputBit(_) => VarInfo {
-                ty: Bool,
-                dir: Input,
-            },
-            Register::OutputInt(_) => VarInfo {
-                ty: Int32,
-                dir: Output,
-            },
-            Register::OutputDouble(_) => VarInfo {
-                ty: Double,
-                dir: Output,
-            },
-            Register::OutputBit(_) => VarInfo {
-                ty: Bool,
-                dir: Output,
-            },
-        }
+        let (ty, dir) = match self {
+            Register::InputInt(_) => (Int32, Input),
+            Register::InputDouble(_) => (Double, Input),
+            Register::InputBit(_) => (Bool, Input),
+            Register::OutputInt(_) => (Int32, Output),
+            Register::OutputDouble(_) => (Double, Output),
+            Register::OutputBit(_) => (Bool, Output),
+        };
+        VarInfo { ty, dir }
     }
 }
 
