@@ -1511,6 +1511,25 @@ mod tests {
         b.build()
     }
 
+    /// A bag's depth units (1 mm) and the 6x4 camera info of `/device_0/sensor_0/Depth_0`, for the
+    /// tests that add the images.
+    fn depth_units_and_6x4_info() -> BagBuilder {
+        let d = "/device_0/sensor_0/Depth_0";
+        BagBuilder::default()
+            .msg(
+                "/device_0/sensor_0/option/Depth Units/value",
+                "std_msgs/Float32",
+                0,
+                ros1::f32(0.001),
+            )
+            .msg(
+                &format!("{d}/info/camera_info"),
+                "sensor_msgs/CameraInfo",
+                0,
+                ros1::camera_info(6, 4, 5.0, 3.0, 5.0, 2.0, "Brown Conrady"),
+            )
+    }
+
     fn convert(bytes: &[u8]) -> Result<Vec<DepthFrame>, CameraError> {
         let p = temp_file("bag", bytes);
         let info = read_info(&p)?;
@@ -1603,19 +1622,7 @@ mod tests {
         let d = "/device_0/sensor_0/Depth_0";
         let mut img = ros1::image(6, 4, "mono16", 2, &[1u8; 48], None);
         img.extend_from_slice(&[0, 0]);
-        let b = BagBuilder::default()
-            .msg(
-                "/device_0/sensor_0/option/Depth Units/value",
-                "std_msgs/Float32",
-                0,
-                ros1::f32(0.001),
-            )
-            .msg(
-                &format!("{d}/info/camera_info"),
-                "sensor_msgs/CameraInfo",
-                0,
-                ros1::camera_info(6, 4, 5.0, 3.0, 5.0, 2.0, "Brown Conrady"),
-            )
+        let b = depth_units_and_6x4_info()
             .msg(&format!("{d}/image/data"), "sensor_msgs/Image", 1, img)
             .build();
         let e = convert(&b).unwrap_err();
@@ -1628,19 +1635,7 @@ mod tests {
     #[test]
     fn short_image_data_is_rejected() {
         let d = "/device_0/sensor_0/Depth_0";
-        let b = BagBuilder::default()
-            .msg(
-                "/device_0/sensor_0/option/Depth Units/value",
-                "std_msgs/Float32",
-                0,
-                ros1::f32(0.001),
-            )
-            .msg(
-                &format!("{d}/info/camera_info"),
-                "sensor_msgs/CameraInfo",
-                0,
-                ros1::camera_info(6, 4, 5.0, 3.0, 5.0, 2.0, "Brown Conrady"),
-            )
+        let b = depth_units_and_6x4_info()
             .msg(
                 &format!("{d}/image/data"),
                 "sensor_msgs/Image",
@@ -1681,19 +1676,7 @@ mod tests {
         let c = "/device_0/sensor_1/Color_0";
         let depth: Vec<u8> = [1000u16; 24].iter().flat_map(|v| v.to_le_bytes()).collect();
         let bgr: Vec<u8> = (0..12).flat_map(|_| [10u8, 20, 200]).collect();
-        let b = BagBuilder::default()
-            .msg(
-                "/device_0/sensor_0/option/Depth Units/value",
-                "std_msgs/Float32",
-                0,
-                ros1::f32(0.001),
-            )
-            .msg(
-                &format!("{d}/info/camera_info"),
-                "sensor_msgs/CameraInfo",
-                0,
-                ros1::camera_info(6, 4, 5.0, 3.0, 5.0, 2.0, "Brown Conrady"),
-            )
+        let b = depth_units_and_6x4_info()
             .msg(
                 &format!("{c}/info/camera_info"),
                 "sensor_msgs/CameraInfo",

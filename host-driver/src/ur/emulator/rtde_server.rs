@@ -396,6 +396,22 @@ mod tests {
         msgs
     }
 
+    /// The replies to an RTDE_CONTROL_PACKAGE_SETUP_INPUTS of `names`.
+    fn setup_inputs(
+        s: &mut Session,
+        r: &mut Robot,
+        o: &mut InputOwners,
+        names: &[&str],
+    ) -> Vec<Message> {
+        let names = names.iter().map(|n| n.to_string()).collect();
+        roundtrip(s, r, o, Message::SetupInputs { names })
+    }
+
+    /// The one reply a SETUP_INPUTS expects: its recipe id and its fields' types.
+    fn inputs_reply(recipe_id: u8, types: Vec<FieldType>) -> Vec<Message> {
+        vec![Message::SetupInputsReply { recipe_id, types }]
+    }
+
     #[test]
     fn setup_replies_per_field_and_ids_from_one() {
         let (mut r, mut o) = (Robot::new([0.0; 6]), InputOwners::new());
@@ -430,74 +446,33 @@ mod tests {
             }]
         );
         for want in 1..=3u8 {
-            let rep = roundtrip(
-                &mut s,
-                &mut r,
-                &mut o,
-                Message::SetupInputs {
-                    names: vec!["input_int_register_0".into()],
-                },
-            );
+            let rep = setup_inputs(&mut s, &mut r, &mut o, &["input_int_register_0"]);
             assert_eq!(
                 rep,
-                vec![Message::SetupInputsReply {
-                    recipe_id: want,
-                    types: vec![FieldType::Known(VarType::Int32)]
-                }]
+                inputs_reply(want, vec![FieldType::Known(VarType::Int32)])
             );
         }
         // A second connection: ids start again at 1, and the register is IN_USE.
         let mut s2 = Session::new(2, v(5, 11));
-        let rep = roundtrip(
+        let rep = setup_inputs(
             &mut s2,
             &mut r,
             &mut o,
-            Message::SetupInputs {
-                names: vec![
-                    "input_double_register_0".into(),
-                    "input_int_register_0".into(),
-                ],
-            },
+            &["input_double_register_0", "input_int_register_0"],
         );
         assert_eq!(
             rep,
-            vec![Message::SetupInputsReply {
-                recipe_id: 0,
-                types: vec![FieldType::Known(VarType::Double), FieldType::InUse],
-            }]
+            inputs_reply(0, vec![FieldType::Known(VarType::Double), FieldType::InUse])
         );
-        let rep = roundtrip(
-            &mut s2,
-            &mut r,
-            &mut o,
-            Message::SetupInputs {
-                names: vec!["input_double_register_0".into()],
-            },
-        );
+        let rep = setup_inputs(&mut s2, &mut r, &mut o, &["input_double_register_0"]);
         assert_eq!(
             rep,
-            vec![Message::SetupInputsReply {
-                recipe_id: 1,
-                types: vec![FieldType::Known(VarType::Double)]
-            }]
+            inputs_reply(1, vec![FieldType::Known(VarType::Double)])
         );
         s.release(&mut o);
         let mut s3 = Session::new(3, v(5, 11));
-        let rep = roundtrip(
-            &mut s3,
-            &mut r,
-            &mut o,
-            Message::SetupInputs {
-                names: vec!["input_int_register_0".into()],
-            },
-        );
-        assert_eq!(
-            rep,
-            vec![Message::SetupInputsReply {
-                recipe_id: 1,
-                types: vec![FieldType::Known(VarType::Int32)]
-            }]
-        );
+        let rep = setup_inputs(&mut s3, &mut r, &mut o, &["input_int_register_0"]);
+        assert_eq!(rep, inputs_reply(1, vec![FieldType::Known(VarType::Int32)]));
     }
 
     #[test]
@@ -510,41 +485,28 @@ mod tests {
             &mut o,
             Message::RequestProtocolVersion { version: 2 },
         );
-        roundtrip(
+        setup_inputs(
             &mut s,
             &mut r,
             &mut o,
-            Message::SetupInputs {
-                names: vec!["speed_slider_mask".into(), "speed_slider_fraction".into()],
-            },
+            &["speed_slider_mask", "speed_slider_fraction"],
         );
         roundtrip(&mut s, &mut r, &mut o, Message::Start);
-        let mut p = Vec::new();
-        Value::Uint32(1).encode(&mut p);
-        Value::Double(0.25).encode(&mut p);
-        roundtrip(
-            &mut s,
-            &mut r,
-            &mut o,
-            Message::Data {
+        // One input package of recipe 1: (speed_slider_mask, speed_slider_fraction).
+        let slider = |s: &mut Session, r: &mut Robot, o: &mut InputOwners, mask: u32, f: f64| {
+            let mut p = Vec::new();
+            Value::Uint32(mask).encode(&mut p);
+            Value::Double(f).encode(&mut p);
+            let data = Message::Data {
                 recipe_id: 1,
                 payload: p,
-            },
-        );
+            };
+            roundtrip(s, r, o, data);
+        };
+        slider(&mut s, &mut r, &mut o, 1, 0.25);
         assert_eq!(r.speed_scaling(), 0.25);
         // Mask 0: the fraction is ignored.
-        let mut p = Vec::new();
-        Value::Uint32(0).encode(&mut p);
-        Value::Double(0.9).encode(&mut p);
-        roundtrip(
-            &mut s,
-            &mut r,
-            &mut o,
-            Message::Data {
-                recipe_id: 1,
-                payload: p,
-            },
-        );
+        slider(&mut s, &mut r, &mut o, 0, 0.9);
         assert_eq!(r.speed_scaling(), 0.25);
     }
 
