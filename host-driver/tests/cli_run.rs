@@ -6,181 +6,23 @@
 //! tests run one at a time (a lock), so that the 100 ms stop bound is measured on a machine not
 //! also running the other runs.
 
-use std::io::Read;
-use std::net::{IpAddr, Ipv4Addr};
-use std::process::{Child, Command, Stdio};
+mod common;
+
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
+use common::rig::{Rig, Q_C0, Q_G0};
 use precut_core::kinematics::ArmKinematics;
 use precut_host::rt::source::{load_config, FrameSource, SyntheticSource};
-use precut_host::ur::emulator::{spawn_realtime, EmulatorConfig, EmulatorHandle};
 
-const CAM_HOST: IpAddr = IpAddr::V4(Ipv4Addr::new(127, 0, 0, 1));
-const GRASP_HOST: IpAddr = IpAddr::V4(Ipv4Addr::new(127, 0, 0, 2));
-/// Camera arm start: the camera looks along −x at the synthetic scene.
-const Q_C0: [f64; 6] = [0.0, -2.2, 2.0, 0.2, std::f64::consts::FRAC_PI_2, 0.0];
-const Q_G0: [f64; 6] = [
-    0.0,
-    -std::f64::consts::FRAC_PI_2,
-    std::f64::consts::FRAC_PI_2,
-    -std::f64::consts::FRAC_PI_2,
-    -std::f64::consts::FRAC_PI_2,
-    0.0,
-];
-const EMU_LIMIT: Duration = Duration::from_secs(90);
-const RUN_LIMIT: Duration = Duration::from_secs(60);
 /// The bound of the issue: both arms at rest within 100 ms of the fault.
 const STOP_BOUND: Duration = Duration::from_millis(100);
 
 static SERIAL: Mutex<()> = Mutex::new(());
 
-struct Rig {
-    cam: EmulatorHandle,
-    grasp: Option<EmulatorHandle>,
-    child: Option<Child>,
-    started: Instant,
-}
-
-impl Rig {
-    fn start(extra: &[&str]) -> Rig {
-        let mk = |host, q0| {
-            let mut c = EmulatorConfig::ephemeral(host);
-            c.q0 = q0;
-            spawn_realtime(&c, EMU_LIMIT).unwrap()
-        };
-        let cam = mk(CAM_HOST, Q_C0);
-        let grasp = mk(GRASP_HOST, Q_G0);
-        let ports = [
-            cam.addrs.rtde.port().to_string(),
-            cam.addrs.script.port().to_string(),
-            grasp.addrs.rtde.port().to_string(),
-            grasp.addrs.script.port().to_string(),
-        ];
-        let mut args: Vec<String> = [
-            "run",
-            "--camera-arm",
-            "127.0.0.1",
-            "--grasp-arm",
-            "127.0.0.2",
-            "--camera",
-            "synthetic",
-            "--camera-rtde-port",
-            &ports[0],
-            "--camera-script-port",
-            &ports[1],
-            "--grasp-rtde-port",
-            &ports[2],
-            "--grasp-script-port",
-            &ports[3],
-        ]
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
-        // A loaded 2-core test machine: tolerate its scheduling hiccups; the faults under
-        // test are far larger.
-        for (flag, value) in [("--max-missed-streak", "50"), ("--stall-cycles", "25")] {
-            if !extra.contains(&flag) {
-                args.extend([flag.to_string(), value.to_string()]);
-            }
-        }
-        args.extend(extra.iter().map(|s| s.to_string()));
-        let child = Command::new(env!("CARGO_BIN_EXE_precut"))
-            .args(&args)
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("spawn precut run");
-        Rig {
-            cam,
-            grasp: Some(grasp),
-            child: Some(child),
-            started: Instant::now(),
-        }
-    }
-
-    fn qd(emu: &EmulatorHandle) -> [f64; 6] {
-        emu.with(|e| e.robot.qd)
-    }
-
-    fn q(emu: &EmulatorHandle) -> [f64; 6] {
-        emu.with(|e| e.robot.q)
-    }
-
-    /// Waits until the camera arm moves under the controller's command.
-    fn wait_camera_moving(&mut self) {
-        while Self::qd(&self.cam).iter().all(|v| v.abs() < 1e-3) {
-            if self.child.as_mut().unwrap().try_wait().unwrap().is_some() {
-                let (code, summary, err) = self.finish();
-                panic!("precut run ended before the arm moved: {code} {summary} {err}");
-            }
-            assert!(
-                self.started.elapsed() < Duration::from_secs(30),
-                "the camera arm never moved"
-            );
-            std::thread::sleep(Duration::from_millis(5));
-        }
-    }
-
-    /// Time from `t0` until `emu` reads back zero joint velocities (bounded by 2 s).
-    fn time_to_rest(emu: &EmulatorHandle, t0: Instant) -> Duration {
-        loop {
-            if Self::qd(emu) == [0.0; 6] {
-                return t0.elapsed();
-            }
-            assert!(
-                t0.elapsed() < Duration::from_secs(2),
-                "the arm did not stop"
-            );
-            std::thread::sleep(Duration::from_micros(500));
-        }
-    }
-
-    /// Waits for the run to end (hard limit); returns exit code, summary JSON, stderr.
-    fn finish(&mut self) -> (i32, serde_json::Value, String) {
-        let mut child = self.child.take().unwrap();
-        let t0 = Instant::now();
-        let status = loop {
-            if let Some(s) = child.try_wait().unwrap() {
-                break s;
-            }
-            if t0.elapsed() > RUN_LIMIT {
-                let _ = child.kill();
-                let _ = child.wait();
-                panic!("precut run overran {RUN_LIMIT:?}");
-            }
-            std::thread::sleep(Duration::from_millis(10));
-        };
-        let (mut out, mut err) = (String::new(), String::new());
-        child
-            .stdout
-            .take()
-            .unwrap()
-            .read_to_string(&mut out)
-            .unwrap();
-        child
-            .stderr
-            .take()
-            .unwrap()
-            .read_to_string(&mut err)
-            .unwrap();
-        let summary = serde_json::from_str(out.trim())
-            .unwrap_or_else(|e| panic!("summary {out:?}: {e}; stderr: {err}"));
-        (status.code().unwrap_or(-1), summary, err)
-    }
-
-    fn pid(&self) -> i32 {
-        self.child.as_ref().unwrap().id() as i32
-    }
-}
-
-impl Drop for Rig {
-    fn drop(&mut self) {
-        if let Some(mut c) = self.child.take() {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
+/// The rig with the synthetic camera.
+fn start(extra: &[&str]) -> Rig {
+    Rig::start(&["--camera", "synthetic"], extra)
 }
 
 #[test]
@@ -189,7 +31,7 @@ fn a_run_moves_the_arms_as_commanded_and_writes_summary_and_stats() {
     let dir = std::env::temp_dir().join(format!("precut-run-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let stats_path = dir.join("stats.json");
-    let mut rig = Rig::start(&["--duration", "3", "--stats", stats_path.to_str().unwrap()]);
+    let mut rig = start(&["--duration", "3", "--stats", stats_path.to_str().unwrap()]);
     let (code, summary, err) = rig.finish();
     assert_eq!(code, 0, "stderr: {err}");
     assert_eq!(summary["fault"], serde_json::Value::Null, "{summary}");
@@ -264,7 +106,7 @@ fn fault_case(
         // Streak limit 10 cycles (20 ms); the watchdog (250 ms) must not be what stops it.
         args.extend(["--max-missed-streak", "10", "--watchdog-hz", "4"]);
     }
-    let mut rig = Rig::start(&args);
+    let mut rig = start(&args);
     rig.wait_camera_moving();
     std::thread::sleep(Duration::from_millis(200));
     let t0 = Instant::now();

@@ -2,6 +2,8 @@
 //! under a hard time limit and collect its exit code, stdout and stderr.
 #![allow(dead_code)] // each test binary uses its own subset
 
+pub mod rig;
+
 use std::io::Read;
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
