@@ -40,6 +40,19 @@ fn precut(args: &[&str]) -> std::process::Output {
         .expect("run precut")
 }
 
+/// `precut camera decimate --in input --magnitude m --out out --format format` and `extra`.
+fn decimate(input: &Path, m: u8, out: &Path, format: &str, extra: &[&str]) -> std::process::Output {
+    let (input, out, m) = (
+        input.to_str().unwrap(),
+        out.to_str().unwrap(),
+        m.to_string(),
+    );
+    let mut args = vec!["camera", "decimate", "--in", input, "--magnitude", &m];
+    args.extend(["--out", out, "--format", format]);
+    args.extend(extra);
+    precut(&args)
+}
+
 fn f32_of(v: &Value) -> f32 {
     v.as_f64().expect("number") as f32
 }
@@ -66,18 +79,7 @@ fn synthetic_recordings_match_librealsense_bit_for_bit() {
         let frames = r["frame_count"].as_u64().unwrap();
         for m in 2..=8u8 {
             let dir = out_dir(stem);
-            let o = precut(&[
-                "camera",
-                "decimate",
-                "--in",
-                input.to_str().unwrap(),
-                "--magnitude",
-                &m.to_string(),
-                "--out",
-                dir.to_str().unwrap(),
-                "--format",
-                "raw",
-            ]);
+            let o = decimate(&input, m, &dir, "raw", &[]);
             assert!(
                 o.status.success(),
                 "{stem} m{m}: {}",
@@ -90,33 +92,11 @@ fn synthetic_recordings_match_librealsense_bit_for_bit() {
             assert!(!dir.join(format!("depth_{frames:06}.f32")).exists());
             // A second run into the same directory in the other format leaves only its own.
             if m == 2 {
-                let o = precut(&[
-                    "camera",
-                    "decimate",
-                    "--in",
-                    input.to_str().unwrap(),
-                    "--magnitude",
-                    "2",
-                    "--out",
-                    dir.to_str().unwrap(),
-                    "--format",
-                    "ply",
-                ]);
+                let o = decimate(&input, 2, &dir, "ply", &[]);
                 assert!(o.status.success());
                 assert!(!dir.join("depth_000000.f32").exists());
                 assert!(dir.join("depth_000000.ply").exists());
-                let o = precut(&[
-                    "camera",
-                    "decimate",
-                    "--in",
-                    input.to_str().unwrap(),
-                    "--magnitude",
-                    "2",
-                    "--out",
-                    dir.to_str().unwrap(),
-                    "--format",
-                    "raw",
-                ]);
+                let o = decimate(&input, 2, &dir, "raw", &[]);
                 assert!(o.status.success());
                 assert!(!dir.join("depth_000000.ply").exists());
             }
@@ -366,18 +346,7 @@ fn world_clouds_for_replay() {
 fn ply_output_has_stem_labels() {
     let input = fixtures().join("synthetic_lz4.bag");
     let dir = out_dir("ply");
-    let o = precut(&[
-        "camera",
-        "decimate",
-        "--in",
-        input.to_str().unwrap(),
-        "--magnitude",
-        "2",
-        "--out",
-        dir.to_str().unwrap(),
-        "--format",
-        "ply",
-    ]);
+    let o = decimate(&input, 2, &dir, "ply", &[]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let s: Value = serde_json::from_slice(&o.stdout).unwrap();
     assert!(s["stem_points"].as_u64().unwrap() > 0);
@@ -386,20 +355,7 @@ fn ply_output_has_stem_labels() {
     assert!(ply.lines().any(|l| l.ends_with(" 1")) && ply.lines().any(|l| l.ends_with(" 0")));
     let _ = std::fs::remove_dir_all(&dir);
     // With a camera pose the PLY is in the world frame: here a pure shift by (1, 2, 3) m.
-    let o = precut(&[
-        "camera",
-        "decimate",
-        "--in",
-        input.to_str().unwrap(),
-        "--magnitude",
-        "2",
-        "--out",
-        dir.to_str().unwrap(),
-        "--format",
-        "ply",
-        "--camera-pose",
-        "1,2,3,0,0,0,1",
-    ]);
+    let o = decimate(&input, 2, &dir, "ply", &["--camera-pose", "1,2,3,0,0,0,1"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let world = std::fs::read_to_string(dir.join("depth_000007.ply")).unwrap();
     let first = |t: &str| -> Vec<f64> {

@@ -58,14 +58,18 @@ fn wait_limited(mut child: Child, limit: Duration) -> Output {
     }
 }
 
-fn precut(args: &[&str]) -> Output {
-    let child = Command::new(BIN)
+/// Starts `precut args` with its output captured.
+fn spawn(args: &[&str]) -> Child {
+    Command::new(BIN)
         .args(args)
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
-        .unwrap();
-    wait_limited(child, Duration::from_secs(120))
+        .unwrap()
+}
+
+fn precut(args: &[&str]) -> Output {
+    wait_limited(spawn(args), Duration::from_secs(120))
 }
 
 fn make_plan(dir: &Path) -> (PathBuf, usize) {
@@ -105,6 +109,7 @@ fn results(dir: &Path) -> BTreeMap<String, Vec<u8>> {
         .unwrap_or_default()
 }
 
+/// `campaign run --plan plan --out out` and `more`.
 fn run_args<'a>(plan: &'a str, out: &'a str, more: &[&'a str]) -> Vec<&'a str> {
     let mut v = vec!["campaign", "run", "--plan", plan, "--out", out];
     v.extend_from_slice(more);
@@ -134,14 +139,6 @@ fn real_simulator_results_are_identical_with_jobs_1_jobs_2_interrupted_and_two_s
     let dirs: Vec<PathBuf> = ["j1", "j2", "sh"].iter().map(|x| d.join(x)).collect();
     let ds: Vec<&str> = dirs.iter().map(|x| x.to_str().unwrap()).collect();
     let long = Duration::from_secs(600);
-    let spawn = |args: &[&str]| {
-        Command::new(BIN)
-            .args(args)
-            .stdout(std::process::Stdio::piped())
-            .stderr(std::process::Stdio::piped())
-            .spawn()
-            .unwrap()
-    };
     let j1 = wait_limited(spawn(&run_args(plan_s, ds[0], &["--jobs", "1"])), long);
     assert!(j1.status.success(), "{j1:?}");
     let reference = results(&dirs[0]);
@@ -219,25 +216,19 @@ fn sigint_then_rerun_completes_with_no_task_lost_or_run_twice() {
     let out = d.join("out");
     let log = d.join("executions.log");
     let log_arg = format!("--fake-log={}", log.display());
-    let args = [
-        "campaign",
-        "run",
-        "--plan",
-        plan.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--jobs",
-        "2",
-        "--fake-runner",
-        "--fake-delay-ms=150",
-        &log_arg,
-    ];
-    let child = Command::new(BIN)
-        .args(args)
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+    let (plan_s, out_s) = (plan.to_str().unwrap(), out.to_str().unwrap());
+    let args = run_args(
+        plan_s,
+        out_s,
+        &[
+            "--jobs",
+            "2",
+            "--fake-runner",
+            "--fake-delay-ms=150",
+            &log_arg,
+        ],
+    );
+    let child = spawn(&args);
     // Interrupt once some results are in (44 tasks × 150 ms / 2 jobs ≈ 3.3 s in all).
     let first = interrupt_after(child, &out, 4);
     assert_eq!(first.status.code(), Some(130), "{first:?}");
@@ -264,17 +255,11 @@ fn sigint_then_rerun_completes_with_no_task_lost_or_run_twice() {
     assert_eq!(ids.len(), n);
     // The same bytes as an uninterrupted run.
     let reference = d.join("ref");
-    let r = precut(&[
-        "campaign",
-        "run",
-        "--plan",
-        plan.to_str().unwrap(),
-        "--out",
+    let r = precut(&run_args(
+        plan_s,
         reference.to_str().unwrap(),
-        "--jobs",
-        "1",
-        "--fake-runner",
-    ]);
+        &["--jobs", "1", "--fake-runner"],
+    ));
     assert!(r.status.success(), "{r:?}");
     assert_eq!(results(&reference), got);
     // And the report covers all of them.
@@ -299,15 +284,11 @@ fn malformed_plan_or_perturbation_file_names_the_line_and_writes_nothing() {
     let bad = d.join("bad.jsonl");
     std::fs::write(&bad, lines.join("\n")).unwrap();
     let out = d.join("out");
-    let r = precut(&[
-        "campaign",
-        "run",
-        "--plan",
+    let r = precut(&run_args(
         bad.to_str().unwrap(),
-        "--out",
         out.to_str().unwrap(),
-        "--fake-runner",
-    ]);
+        &["--fake-runner"],
+    ));
     assert_eq!(r.status.code(), Some(2));
     let err = String::from_utf8_lossy(&r.stderr);
     assert!(err.contains("bad.jsonl line 7, column"), "{err}");

@@ -44,15 +44,21 @@ fn tmp(name: &str, bytes: &[u8]) -> PathBuf {
 
 /// Runs a replay that must succeed; returns its JSON lines.
 fn lines(args: &[&str]) -> Vec<Value> {
+    lines_and_stderr(args).0
+}
+
+/// A successful replay's JSON lines and its stderr (which ends in its `precut replay:` line).
+fn lines_and_stderr(args: &[&str]) -> (Vec<Value>, String) {
     let o = precut(args);
-    let err = String::from_utf8_lossy(&o.stderr);
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
     assert!(o.status.success(), "{args:?}: {err}");
     assert!(err.contains("precut replay:"), "{err}");
-    String::from_utf8(o.stdout)
+    let lines = String::from_utf8(o.stdout)
         .unwrap()
         .lines()
         .map(|l| serde_json::from_str(l).unwrap())
-        .collect()
+        .collect();
+    (lines, err)
 }
 
 /// The keys of a replay line: `frame`, `t_capture` and exactly those `precut perceive`
@@ -136,7 +142,7 @@ fn real_d435_recording_replays_with_the_perceive_keys() {
 fn a_full_resolution_real_frame_is_over_capacity_and_says_so() {
     // Magnitude 2: 320×240 pixels, more valid points than FRAME_CAP.
     let f = real();
-    let o = precut(&[
+    let (v, err) = lines_and_stderr(&[
         "replay",
         f.to_str().unwrap(),
         "--camera-pose",
@@ -144,13 +150,6 @@ fn a_full_resolution_real_frame_is_over_capacity_and_says_so() {
         "--magnitude",
         "2",
     ]);
-    assert!(o.status.success());
-    let err = String::from_utf8_lossy(&o.stderr);
-    let v: Vec<Value> = String::from_utf8(o.stdout)
-        .unwrap()
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
     for line in &v {
         assert_eq!(line["status"], "cloud_over_capacity");
         assert_eq!(line["n_W"], precut_core::cloud::FRAME_CAP as u64);

@@ -35,32 +35,32 @@ fn precut(args: &[&str], limit: Duration) -> Output {
     }
 }
 
-#[test]
-fn ur_check_prints_the_commissioning_json() {
-    let emu = spawn_realtime(&EmulatorConfig::ephemeral(LOCAL), Duration::from_secs(60)).unwrap();
-    let (rp, sp) = (
-        emu.addrs.rtde.port().to_string(),
-        emu.addrs.script.port().to_string(),
-    );
-    let out = precut(
-        &[
-            "ur",
-            "check",
-            "--host",
-            "127.0.0.1",
-            "--rtde-port",
-            &rp,
-            "--script-port",
-            &sp,
-        ],
-        Duration::from_secs(20),
-    );
+/// `precut ur check --host 127.0.0.1` on the RTDE and script ports `ports`, and `more`.
+fn ur_check(ports: &(String, String), more: &[&str], limit: Duration) -> Output {
+    let mut args = vec!["ur", "check", "--host", "127.0.0.1"];
+    args.extend(["--rtde-port", &ports.0, "--script-port", &ports.1]);
+    args.extend(more);
+    precut(&args, limit)
+}
+
+/// The stdout of a run that succeeded, as JSON.
+fn json_of(out: &Output) -> serde_json::Value {
     assert!(
         out.status.success(),
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+#[test]
+fn ur_check_prints_the_commissioning_json() {
+    let emu = spawn_realtime(&EmulatorConfig::ephemeral(LOCAL), Duration::from_secs(60)).unwrap();
+    let ports = (
+        emu.addrs.rtde.port().to_string(),
+        emu.addrs.script.port().to_string(),
+    );
+    let v = json_of(&ur_check(&ports, &[], Duration::from_secs(20)));
     assert_eq!(v["controller_version"], "5.11.1.108318");
     assert_eq!(v["robot_mode"], 7);
     assert_eq!(v["safety_mode"], 1);
@@ -68,16 +68,9 @@ fn ur_check_prints_the_commissioning_json() {
     assert_eq!(v["actual_q"].as_array().unwrap().len(), 6);
     assert!(v.get("final_actual_q").is_none());
 
-    let out = precut(
+    let out = ur_check(
+        &ports,
         &[
-            "ur",
-            "check",
-            "--host",
-            "127.0.0.1",
-            "--rtde-port",
-            &rp,
-            "--script-port",
-            &sp,
             "--speedj",
             "0.2,0,0,0,0,-0.1",
             "--seconds",
@@ -89,12 +82,7 @@ fn ur_check_prints_the_commissioning_json() {
         ],
         Duration::from_secs(30),
     );
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let v = json_of(&out);
     let q = |k: &str, i: usize| v[k][i].as_f64().unwrap();
     let d0 = q("final_actual_q", 0) - q("actual_q", 0);
     let d5 = q("final_actual_q", 5) - q("actual_q", 5);
