@@ -682,22 +682,9 @@ mod tests {
         assert!(checked > 100_000);
     }
 
-    /// Seeded xorshift64* generator (tests only).
-    struct Rng(u64);
+    // The tests' seeded generator (xorshift64*), with the draws of the joint-space tests below.
+    use crate::reach::tests::Rng;
     impl Rng {
-        fn next_u64(&mut self) -> u64 {
-            self.0 ^= self.0 >> 12;
-            self.0 ^= self.0 << 25;
-            self.0 ^= self.0 >> 27;
-            self.0.wrapping_mul(0x2545_F491_4F6C_DD1D)
-        }
-        /// Uniform in [0, 1).
-        fn unit(&mut self) -> f64 {
-            (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-        }
-        fn range(&mut self, lo: f64, hi: f64) -> f64 {
-            lo + (hi - lo) * self.unit()
-        }
         fn q(&mut self) -> [f64; 6] {
             let mut q = [0.0; 6];
             for x in q.iter_mut() {
@@ -1094,7 +1081,7 @@ mod tests {
         let mut found = 0;
         while found < 300 {
             let mut q = rng.q();
-            q[2] = rng.range(0.3, 2.8) * if rng.unit() < 0.5 { 1.0 } else { -1.0 };
+            q[2] = rng.range(0.3, 2.8) * if rng.f() < 0.5 { 1.0 } else { -1.0 };
             q[4] = rng.range(0.3, 2.8);
             // Scan q2 for a sign change of f, then bisect.
             let mut lo = -PI;
@@ -1213,7 +1200,7 @@ mod tests {
             let mut v = rng.vec6(0.5);
             for cycle in 0..500 {
                 if cycle % 50 == 0 {
-                    let mag = if rng.unit() < 0.2 { 50.0 } else { 0.5 };
+                    let mag = if rng.f() < 0.2 { 50.0 } else { 0.5 };
                     v = rng.vec6(mag);
                 }
                 let target = limit_speed(

@@ -11,35 +11,8 @@ fn paper() -> Config {
     Config::from_json(PAPER.as_bytes()).unwrap()
 }
 
-/// xorshift64* — seeded, portable.
-struct Rng(u64);
-impl Rng {
-    fn u64(&mut self) -> u64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        self.0.wrapping_mul(0x2545_F491_4F6C_DD1D)
-    }
-    /// Uniform in [0, 1).
-    fn f(&mut self) -> f64 {
-        (self.u64() >> 11) as f64 / (1u64 << 53) as f64
-    }
-    fn range(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * self.f()
-    }
-    fn vec(&mut self, h: f64) -> Vec3 {
-        Vec3::new(self.range(-h, h), self.range(-h, h), self.range(-h, h))
-    }
-    fn unit(&mut self) -> Vec3 {
-        loop {
-            let v = self.vec(1.0);
-            let n = v.norm();
-            if n > 0.1 && n <= 1.0 {
-                return v / n;
-            }
-        }
-    }
-}
+// xorshift64* — seeded, portable: the generator of the tests of the core.
+use crate::reach::tests::Rng;
 
 // ---------------------------------------------------------------------------------------------
 // Independent oracles for the segment distance.
@@ -145,9 +118,9 @@ fn random_pair(rng: &mut Rng, kind: u64) -> [Vec3; 4] {
         5 => {
             // zero-length: one or both
             let q0 = rng.vec(1.0);
-            if rng.u64().is_multiple_of(2) {
+            if rng.next_u64().is_multiple_of(2) {
                 [p0, p0, q0, q0 + rng.vec(1.0)]
-            } else if rng.u64().is_multiple_of(2) {
+            } else if rng.next_u64().is_multiple_of(2) {
                 [p0, p0 + d1, q0, q0]
             } else {
                 [p0, p0, q0, q0]
@@ -163,7 +136,7 @@ fn random_pair(rng: &mut Rng, kind: u64) -> [Vec3; 4] {
         _ => {
             // sharing an endpoint, or short segments
             let q1 = rng.vec(1.0);
-            if rng.u64().is_multiple_of(2) {
+            if rng.next_u64().is_multiple_of(2) {
                 [p0, p0 + d1, p0 + d1, q1]
             } else {
                 [p0, p0 + d1 * 1e-6, q1, q1 + rng.vec(1e-6)]
@@ -537,7 +510,7 @@ fn several_constraints_end_feasible_and_near_the_exact_projection() {
     let mut near = 0;
     let trials = 3000;
     for _ in 0..trials {
-        let m = 2 + (rng.u64() % 2) as usize;
+        let m = 2 + (rng.next_u64() % 2) as usize;
         let rows: Vec<[f64; 12]> = (0..m)
             .map(|_| core::array::from_fn(|_| rng.range(-1.0, 1.0)))
             .collect();
