@@ -537,6 +537,20 @@ pub(crate) mod tests {
         use crate::linalg::thread_cpu_ns as cpu;
         // schedstat advances at scheduler ticks: average over REP calls per sample.
         const REP: usize = 20;
+        // 21 samples of REP calls each, sorted [µs per call], and the last result.
+        let timed = |f: &Frame, c: &Perception, s: &mut PerceptionScratch| {
+            let mut times = std::vec::Vec::new();
+            let mut last = None;
+            for _ in 0..21 {
+                let t = cpu();
+                for _ in 0..REP {
+                    last = Some(perceive(f, c, s));
+                }
+                times.push((cpu() - t) as f64 / 1e3 / REP as f64);
+            }
+            times.sort_by(|a, b| a.partial_cmp(b).unwrap());
+            (last.unwrap(), times)
+        };
         let (mut f, mut s) = boxed();
         let mut rng = Rng(1234);
         for (name, n) in [("N=500", 500u32), ("N=2048", 2048)] {
@@ -548,17 +562,7 @@ pub(crate) mod tests {
             s.prepare(&c).unwrap();
             std::println!("{name}: lattice build {} µs", (cpu() - t) / 1000);
             lab_frame(&mut rng, &mut f, FRAME_CAP);
-            let mut times = std::vec::Vec::new();
-            let mut last = None;
-            for _ in 0..21 {
-                let t = cpu();
-                for _ in 0..REP {
-                    last = Some(perceive(&f, &c, &mut s));
-                }
-                times.push((cpu() - t) as f64 / 1e3 / REP as f64);
-            }
-            times.sort_by(|a, b| a.partial_cmp(b).unwrap());
-            let p = last.unwrap();
+            let (p, times) = timed(&f, &c, &mut s);
             std::println!(
                 "{name} lab-like frame (n_W={}, n_O={}, n_F={}, evals={}): median {:.0} µs, max {:.0} µs (thread CPU time, mean of 20 calls)",
                 p.n_w, p.n_o, p.n_f, p.free.unwrap().evaluations, times[10], times[20]
@@ -585,16 +589,7 @@ pub(crate) mod tests {
             for q in &rest {
                 f.push(*q, false).unwrap();
             }
-            let mut times = std::vec::Vec::new();
-            for _ in 0..21 {
-                let t = cpu();
-                for _ in 0..REP {
-                    last = Some(perceive(&f, &c, &mut s));
-                }
-                times.push((cpu() - t) as f64 / 1e3 / REP as f64);
-            }
-            times.sort_by(|a, b| a.partial_cmp(b).unwrap());
-            let p = last.unwrap();
+            let (p, times) = timed(&f, &c, &mut s);
             std::println!(
                 "{name} lab-like frame, raster order (n_O={}, n_F={}): median {:.0} µs, max {:.0} µs",
                 p.n_o, p.n_f, times[10], times[20]
@@ -611,16 +606,7 @@ pub(crate) mod tests {
                 q.y = q.y.abs();
                 let _ = f.push(p_sb + q, false);
             }
-            let mut times = std::vec::Vec::new();
-            for _ in 0..21 {
-                let t = cpu();
-                for _ in 0..REP {
-                    last = Some(perceive(&f, &c, &mut s));
-                }
-                times.push((cpu() - t) as f64 / 1e3 / REP as f64);
-            }
-            times.sort_by(|a, b| a.partial_cmp(b).unwrap());
-            let p = last.unwrap();
+            let (p, times) = timed(&f, &c, &mut s);
             std::println!(
                 "{name} adversarial frame (n_O={}, n_F={}, evals={}, status {}): median {:.0} µs, max {:.0} µs (thread CPU time, mean of 20 calls)",
                 p.n_o, p.n_f, p.free.unwrap().evaluations, p.status, times[10], times[20]
