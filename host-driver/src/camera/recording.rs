@@ -1530,6 +1530,14 @@ mod tests {
             )
     }
 
+    /// A bag of [`depth_units_and_6x4_info`] and one depth image message of bytes `img`.
+    fn with_depth_image(img: Vec<u8>) -> Vec<u8> {
+        let topic = "/device_0/sensor_0/Depth_0/image/data";
+        depth_units_and_6x4_info()
+            .msg(topic, "sensor_msgs/Image", 1, img)
+            .build()
+    }
+
     fn convert(bytes: &[u8]) -> Result<Vec<DepthFrame>, CameraError> {
         let p = temp_file("bag", bytes);
         let info = read_info(&p)?;
@@ -1619,13 +1627,9 @@ mod tests {
 
     #[test]
     fn images_with_stray_trailing_bytes_are_rejected() {
-        let d = "/device_0/sensor_0/Depth_0";
         let mut img = ros1::image(6, 4, "mono16", 2, &[1u8; 48], None);
         img.extend_from_slice(&[0, 0]);
-        let b = depth_units_and_6x4_info()
-            .msg(&format!("{d}/image/data"), "sensor_msgs/Image", 1, img)
-            .build();
-        let e = convert(&b).unwrap_err();
+        let e = convert(&with_depth_image(img)).unwrap_err();
         assert!(
             e.to_string().contains("2 stray bytes after the image"),
             "{e}"
@@ -1634,16 +1638,8 @@ mod tests {
 
     #[test]
     fn short_image_data_is_rejected() {
-        let d = "/device_0/sensor_0/Depth_0";
-        let b = depth_units_and_6x4_info()
-            .msg(
-                &format!("{d}/image/data"),
-                "sensor_msgs/Image",
-                1,
-                ros1::image(6, 4, "mono16", 2, &[1u8; 40], None),
-            )
-            .build();
-        let e = convert(&b).unwrap_err();
+        let img = ros1::image(6, 4, "mono16", 2, &[1u8; 40], None);
+        let e = convert(&with_depth_image(img)).unwrap_err();
         assert!(
             e.to_string().contains("40 data bytes for a 6x4 image"),
             "{e}"
