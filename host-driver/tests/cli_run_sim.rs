@@ -55,6 +55,18 @@ fn tmp(name: &str) -> std::path::PathBuf {
     std::env::temp_dir().join(format!("precut-runsim-{}-{name}", std::process::id()))
 }
 
+/// The summary JSON of a run that exited 0.
+fn summary_of(r: &common::Run) -> Value {
+    assert_eq!(
+        r.code,
+        Some(0),
+        "stderr: {}\nstdout: {}",
+        r.stderr,
+        r.stdout
+    );
+    serde_json::from_str(&r.stdout).expect("summary JSON")
+}
+
 /// A few seconds of the mock-up: the loop ran with no fault, both files were written, and each
 /// emulated arm moved as the controller commanded: every joint the commands moved by more
 /// than 0.1 rad moved the same way by about as much (the emulators' own joints, not the
@@ -69,14 +81,7 @@ fn a_few_seconds_move_the_emulated_arms_as_commanded() {
         &["--duration", "3", "--stats", stats.to_str().unwrap()],
         common::RUN_LIMIT,
     );
-    assert_eq!(
-        r.code,
-        Some(0),
-        "stderr: {}\nstdout: {}",
-        r.stderr,
-        r.stdout
-    );
-    let s: Value = serde_json::from_str(&r.stdout).expect("summary JSON");
+    let s = summary_of(&r);
     assert_eq!(s["fault"], Value::Null, "{s}");
     assert_eq!(s["reached_precut"], Value::Bool(false));
     assert_eq!(s["scene"], "mockup-vine");
@@ -194,14 +199,7 @@ fn run_sim_reaches_the_precut_state_as_the_simulator_does() {
     .summary;
     assert!(sim.reached_precut, "{}", sim.reason);
     let r = run_sim(MATCH_SCENE, &[], MATCH_LIMIT);
-    assert_eq!(
-        r.code,
-        Some(0),
-        "stderr: {}\nstdout: {}",
-        r.stderr,
-        r.stdout
-    );
-    let s: Value = serde_json::from_str(&r.stdout).expect("summary JSON");
+    let s = summary_of(&r);
     println!("sim: {}\nrun: {s}", sim.to_json());
     let f = |k: &str| {
         s[k].as_f64()

@@ -89,15 +89,8 @@ pub struct DecimateArgs {
     /// Output format.
     #[arg(long, value_enum, default_value_t = Format::Raw)]
     pub format: Format,
-    /// Stem red: half-width of the hue band around 0° [deg].
-    #[arg(long, default_value_t = RedThreshold::default().hue_half_width_deg)]
-    pub red_hue_deg: f32,
-    /// Stem red: minimum HSV saturation, 0–1.
-    #[arg(long, default_value_t = RedThreshold::default().sat_min)]
-    pub red_sat_min: f32,
-    /// Stem red: minimum HSV value, 0–1.
-    #[arg(long, default_value_t = RedThreshold::default().val_min)]
-    pub red_val_min: f32,
+    #[command(flatten)]
+    pub red: RedArgs,
     /// With --format ply: camera pose T_wc at capture, "x,y,z,qx,qy,qz,qw" [m] or 16
     /// row-major values of a 4x4 matrix; the PLY is then in the world frame.
     #[arg(long, allow_hyphen_values = true)]
@@ -108,6 +101,28 @@ pub struct DecimateArgs {
 
 /// The image topics of a `realsense-ros` recording (MCAP), when the ones picked by message
 /// type and encoding are not the wanted ones.
+/// The stem-red thresholds of the labelling, as flags (`precut camera decimate`, `precut replay`).
+#[derive(Debug, Clone, Args)]
+pub struct RedArgs {
+    /// Stem red: half-width of the hue band around 0° [deg].
+    #[arg(long, default_value_t = RedThreshold::default().hue_half_width_deg)]
+    pub red_hue_deg: f32,
+    /// Stem red: minimum HSV saturation, 0–1.
+    #[arg(long, default_value_t = RedThreshold::default().sat_min)]
+    pub red_sat_min: f32,
+    /// Stem red: minimum HSV value, 0–1.
+    #[arg(long, default_value_t = RedThreshold::default().val_min)]
+    pub red_val_min: f32,
+}
+
+impl RedArgs {
+    /// The thresholds, checked ([`RedThreshold::new_checked`]).
+    pub fn threshold(&self) -> Result<RedThreshold> {
+        RedThreshold::new_checked(self.red_hue_deg, self.red_sat_min, self.red_val_min)
+            .map_err(anyhow::Error::msg)
+    }
+}
+
 #[derive(Debug, Clone, Default, Args)]
 pub struct TopicArgs {
     /// Depth image topic (sensor_msgs/msg/Image, 16UC1) of a realsense-ros recording.
@@ -136,8 +151,7 @@ pub fn run(args: CameraArgs) -> Result<()> {
             super::print_json(&v)?;
         }
         CameraCommand::Decimate(a) => {
-            let red = RedThreshold::new_checked(a.red_hue_deg, a.red_sat_min, a.red_val_min)
-                .map_err(anyhow::Error::msg)?;
+            let red = a.red.threshold()?;
             let opt = DecimateOptions {
                 magnitude: a.magnitude,
                 format: match a.format {

@@ -19,7 +19,6 @@
 //! arm's tool position at `--gripper-joints` (default: all zero) from `arms.grasp`.
 
 use crate::camera::joints::{parse_joints, JointSeries, PoseSource};
-use crate::camera::label::RedThreshold;
 use crate::camera::replay::{replay, GripperSource, Replay, ReplayFrame, ReplayOptions};
 use crate::camera::world::CameraPose;
 use crate::cli::perceive::{self, PerceiveJson};
@@ -66,15 +65,8 @@ pub struct ReplayArgs {
     /// Decimation magnitude, 1–8 (librealsense's filter_magnitude).
     #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u8).range(1..=8))]
     pub magnitude: u8,
-    /// Stem red: half-width of the hue band around 0° [deg].
-    #[arg(long, default_value_t = RedThreshold::default().hue_half_width_deg)]
-    pub red_hue_deg: f32,
-    /// Stem red: minimum HSV saturation, 0–1.
-    #[arg(long, default_value_t = RedThreshold::default().sat_min)]
-    pub red_sat_min: f32,
-    /// Stem red: minimum HSV value, 0–1.
-    #[arg(long, default_value_t = RedThreshold::default().val_min)]
-    pub red_val_min: f32,
+    #[command(flatten)]
+    pub red: super::camera::RedArgs,
     /// Also feed every frame to a Controller and print what ingest_frame did (key `ingest`).
     #[arg(long)]
     pub controller: bool,
@@ -174,8 +166,7 @@ pub fn run(a: ReplayArgs) -> Result<()> {
         None => Config::from_json(PAPER_CONFIG.as_bytes())
             .map_err(|e| anyhow::anyhow!("compiled-in {}: {e}", perceive::DEFAULT_CONFIG))?,
     };
-    let red = RedThreshold::new_checked(a.red_hue_deg, a.red_sat_min, a.red_val_min)
-        .map_err(anyhow::Error::msg)?;
+    let red = a.red.threshold()?;
     let pose = match (a.camera_pose, a.joints, &a.joints_file) {
         (Some(p), None, None) => PoseSource::Fixed(p),
         (None, Some(q), None) => PoseSource::joints(&cfg.arms.camera, q),

@@ -350,15 +350,7 @@ pub(crate) mod dh_tool {
     }
 
     pub fn fk(base: &Isometry3<f64>, tool: &Isometry3<f64>, q: &[f64; 6]) -> Isometry3<f64> {
-        let mut t = *base;
-        for i in 0..6 {
-            let rz = UnitQuaternion::from_axis_angle(&Vec3::z_axis(), q[i]);
-            let rx = UnitQuaternion::from_axis_angle(&Vec3::x_axis(), ALPHA[i]);
-            t = t
-                * Isometry3::from_parts(Translation3::new(0.0, 0.0, D[i]), rz)
-                * Isometry3::from_parts(Translation3::new(A[i], 0.0, 0.0), rx);
-        }
-        t * tool
+        fk_n(base, q, 6) * tool
     }
 
     /// Solves FK(q) = target by DLS from `q`, returns (q, residual).
