@@ -88,9 +88,10 @@ pub fn sample(i: u32, n: u32) -> Vec3 {
     Vec3::new(libm::cos(phi) * s, libm::sin(phi) * s, z)
 }
 
-/// Squared chord distance, the metric of "nearest sample" everywhere in this module.
+/// Squared chord distance, the metric of "nearest sample" everywhere in this module and in
+/// [`crate::free_space`].
 #[inline]
-fn d2(a: &Vec3, b: &Vec3) -> f64 {
+pub(crate) fn d2(a: &Vec3, b: &Vec3) -> f64 {
     let x = a.x - b.x;
     let y = a.y - b.y;
     let z = a.z - b.z;

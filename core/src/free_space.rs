@@ -36,7 +36,7 @@
 
 use crate::cloud::FRAME_CAP;
 use crate::config::FIB_CAP;
-use crate::fibonacci::FibLattice;
+use crate::fibonacci::{d2, FibLattice};
 use crate::linalg::sym_eigen3;
 use crate::Vec3;
 use nalgebra::Matrix3;
@@ -199,14 +199,6 @@ impl FreeSpaceScratch {
     pub fn lattice(&self) -> &FibLattice {
         &self.lattice
     }
-}
-
-#[inline]
-fn d2(a: &Vec3, b: &Vec3) -> f64 {
-    let x = a.x - b.x;
-    let y = a.y - b.y;
-    let z = a.z - b.z;
-    x * x + y * y + z * z
 }
 
 fn finite3(p: &Vec3) -> bool {
