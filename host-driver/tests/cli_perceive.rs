@@ -2,12 +2,14 @@
 //! mockup fixture against its expected output and the scene's ground truth, the ascii path,
 //! and bad input (exit code 2, a message that says where).
 
+mod common;
+
 use precut_host::camera::mockup::{self, FIXTURE_SEED, STEM_LENGTH};
 use precut_host::camera::ply::{self, CoordType, Format, PlyPoint};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
-use std::time::{Duration, Instant};
+use std::process::Output;
+use std::time::Duration;
 
 /// Hard limit on one run of the binary (it takes milliseconds; this only stops a hang).
 const TIME_LIMIT: Duration = Duration::from_secs(120);
@@ -47,25 +49,7 @@ fn precut(args: &[&str]) -> Output {
 
 /// Runs `precut ARGS` in `dir`, killed after [`TIME_LIMIT`].
 fn precut_in(dir: &Path, args: &[&str]) -> Output {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_precut"))
-        .args(args)
-        .current_dir(dir)
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawn precut");
-    let start = Instant::now();
-    loop {
-        if child.try_wait().expect("wait").is_some() {
-            return child.wait_with_output().expect("output");
-        }
-        if start.elapsed() > TIME_LIMIT {
-            let _ = child.kill();
-            panic!("precut {args:?} ran longer than {TIME_LIMIT:?}");
-        }
-        std::thread::sleep(Duration::from_millis(5));
-    }
+    common::precut_output(args, dir, TIME_LIMIT)
 }
 
 fn stderr(o: &Output) -> String {

@@ -2,9 +2,12 @@
 //! `emulate-ur` as a process. Every spawned process has a hard time limit and is killed by
 //! its handle (its PID) when it overruns.
 
+mod common;
+
 use std::net::{IpAddr, Ipv4Addr, TcpListener};
-use std::process::{Command, Output, Stdio};
-use std::time::{Duration, Instant};
+use std::path::Path;
+use std::process::Output;
+use std::time::Duration;
 
 use precut_host::ur::emulator::{spawn_realtime, EmulatorConfig};
 
@@ -12,27 +15,7 @@ const LOCAL: IpAddr = IpAddr::V4(Ipv4Addr::LOCALHOST);
 
 /// Runs the binary with a hard time limit.
 fn precut(args: &[&str], limit: Duration) -> Output {
-    let mut child = Command::new(env!("CARGO_BIN_EXE_precut"))
-        .args(args)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawn precut");
-    let t0 = Instant::now();
-    loop {
-        if child.try_wait().expect("wait").is_some() {
-            return child.wait_with_output().expect("output");
-        }
-        if t0.elapsed() > limit {
-            let _ = child.kill();
-            let out = child.wait_with_output().expect("output");
-            panic!(
-                "precut {args:?} overran {limit:?}: {}",
-                String::from_utf8_lossy(&out.stderr)
-            );
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    }
+    common::precut_output(args, Path::new("."), limit)
 }
 
 /// `precut ur check --host 127.0.0.1` on the RTDE and script ports `ports`, and `more`.
