@@ -159,17 +159,22 @@ fn a_full_resolution_real_frame_is_over_capacity_and_says_so() {
 
 #[test]
 fn synthetic_red_region_is_the_stem() {
+    // The same command for each recording of the scene.
+    let run = |f: &Path| {
+        let f = f.to_str().unwrap();
+        lines(&[
+            "replay",
+            f,
+            "--camera-pose",
+            "0,0,0,0,0,0,1",
+            "--magnitude",
+            "2",
+            "--gripper",
+            "0,0.3,0.6",
+        ])
+    };
     let f = synthetic();
-    let v = lines(&[
-        "replay",
-        f.to_str().unwrap(),
-        "--camera-pose",
-        "0,0,0,0,0,0,1",
-        "--magnitude",
-        "2",
-        "--gripper",
-        "0,0.3,0.6",
-    ]);
+    let v = run(&f);
     let want = expected_counts(&f, 2, config().perception.stem_range);
     assert_eq!(v.len(), 8);
     for (line, (_, valid, stem, far)) in v.iter().zip(&want) {
@@ -202,16 +207,7 @@ fn synthetic_red_region_is_the_stem() {
     // The .db3 of the same scene (librealsense 2.59) gives the same perception, frame by
     // frame (its stamps differ).
     let db3 = fixtures().join("realsense/synthetic.db3");
-    let w = lines(&[
-        "replay",
-        db3.to_str().unwrap(),
-        "--camera-pose",
-        "0,0,0,0,0,0,1",
-        "--magnitude",
-        "2",
-        "--gripper",
-        "0,0.3,0.6",
-    ]);
+    let w = run(&db3);
     assert_eq!(w.len(), v.len());
     for (a, b) in v.iter().zip(&w) {
         let (mut a, mut b) = (a.clone(), b.clone());
