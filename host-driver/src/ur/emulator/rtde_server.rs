@@ -396,6 +396,21 @@ mod tests {
         msgs
     }
 
+    /// Session 1 of a 5.11 controller (a robot at zero, no input owned) that has accepted
+    /// protocol version 2.
+    fn protocol_2_session() -> (Session, Robot, InputOwners) {
+        let (mut r, mut o) = (Robot::new([0.0; 6]), InputOwners::new());
+        let mut s = Session::new(1, v(5, 11));
+        let rep = roundtrip(
+            &mut s,
+            &mut r,
+            &mut o,
+            Message::RequestProtocolVersion { version: 2 },
+        );
+        assert_eq!(rep, vec![Message::ProtocolVersionReply { accepted: true }]);
+        (s, r, o)
+    }
+
     /// The replies to an RTDE_CONTROL_PACKAGE_SETUP_INPUTS of `names`.
     fn setup_inputs(
         s: &mut Session,
@@ -477,14 +492,7 @@ mod tests {
 
     #[test]
     fn speed_slider_over_rtde_sets_speed_scaling() {
-        let (mut r, mut o) = (Robot::new([0.0; 6]), InputOwners::new());
-        let mut s = Session::new(1, v(5, 11));
-        roundtrip(
-            &mut s,
-            &mut r,
-            &mut o,
-            Message::RequestProtocolVersion { version: 2 },
-        );
+        let (mut s, mut r, mut o) = protocol_2_session();
         setup_inputs(
             &mut s,
             &mut r,
@@ -554,14 +562,7 @@ mod tests {
 
     #[test]
     fn no_text_before_start_and_exact_data_sizes() {
-        let (mut r, mut o) = (Robot::new([0.0; 6]), InputOwners::new());
-        let mut s = Session::new(1, v(5, 11));
-        roundtrip(
-            &mut s,
-            &mut r,
-            &mut o,
-            Message::RequestProtocolVersion { version: 2 },
-        );
+        let (mut s, mut r, mut o) = protocol_2_session();
         // A bad data package before start: silently ignored.
         assert!(roundtrip(
             &mut s,
