@@ -44,15 +44,21 @@ fn tmp(name: &str, bytes: &[u8]) -> PathBuf {
 
 /// Runs a replay that must succeed; returns its JSON lines.
 fn lines(args: &[&str]) -> Vec<Value> {
+    lines_and_stderr(args).0
+}
+
+/// A successful replay's JSON lines and its stderr (which ends in its `precut replay:` line).
+fn lines_and_stderr(args: &[&str]) -> (Vec<Value>, String) {
     let o = precut(args);
-    let err = String::from_utf8_lossy(&o.stderr);
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
     assert!(o.status.success(), "{args:?}: {err}");
     assert!(err.contains("precut replay:"), "{err}");
-    String::from_utf8(o.stdout)
+    let lines = String::from_utf8(o.stdout)
         .unwrap()
         .lines()
         .map(|l| serde_json::from_str(l).unwrap())
-        .collect()
+        .collect();
+    (lines, err)
 }
 
 /// The keys of a replay line: `frame`, `t_capture` and exactly those `precut perceive`
@@ -136,7 +142,7 @@ fn real_d435_recording_replays_with_the_perceive_keys() {
 fn a_full_resolution_real_frame_is_over_capacity_and_says_so() {
     // Magnitude 2: 320×240 pixels, more valid points than FRAME_CAP.
     let f = real();
-    let o = precut(&[
+    let (v, err) = lines_and_stderr(&[
         "replay",
         f.to_str().unwrap(),
         "--camera-pose",
@@ -144,13 +150,6 @@ fn a_full_resolution_real_frame_is_over_capacity_and_says_so() {
         "--magnitude",
         "2",
     ]);
-    assert!(o.status.success());
-    let err = String::from_utf8_lossy(&o.stderr);
-    let v: Vec<Value> = String::from_utf8(o.stdout)
-        .unwrap()
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
     for line in &v {
         assert_eq!(line["status"], "cloud_over_capacity");
         assert_eq!(line["n_W"], precut_core::cloud::FRAME_CAP as u64);
@@ -160,17 +159,22 @@ fn a_full_resolution_real_frame_is_over_capacity_and_says_so() {
 
 #[test]
 fn synthetic_red_region_is_the_stem() {
+    // The same command for each recording of the scene.
+    let run = |f: &Path| {
+        let f = f.to_str().unwrap();
+        lines(&[
+            "replay",
+            f,
+            "--camera-pose",
+            "0,0,0,0,0,0,1",
+            "--magnitude",
+            "2",
+            "--gripper",
+            "0,0.3,0.6",
+        ])
+    };
     let f = synthetic();
-    let v = lines(&[
-        "replay",
-        f.to_str().unwrap(),
-        "--camera-pose",
-        "0,0,0,0,0,0,1",
-        "--magnitude",
-        "2",
-        "--gripper",
-        "0,0.3,0.6",
-    ]);
+    let v = run(&f);
     let want = expected_counts(&f, 2, config().perception.stem_range);
     assert_eq!(v.len(), 8);
     for (line, (_, valid, stem, far)) in v.iter().zip(&want) {
@@ -203,16 +207,7 @@ fn synthetic_red_region_is_the_stem() {
     // The .db3 of the same scene (librealsense 2.59) gives the same perception, frame by
     // frame (its stamps differ).
     let db3 = fixtures().join("realsense/synthetic.db3");
-    let w = lines(&[
-        "replay",
-        db3.to_str().unwrap(),
-        "--camera-pose",
-        "0,0,0,0,0,0,1",
-        "--magnitude",
-        "2",
-        "--gripper",
-        "0,0.3,0.6",
-    ]);
+    let w = run(&db3);
     assert_eq!(w.len(), v.len());
     for (a, b) in v.iter().zip(&w) {
         let (mut a, mut b) = (a.clone(), b.clone());
