@@ -268,9 +268,9 @@ impl Grid {
     /// cells that hold the obstacles within r of the segment p_c → `p_s` (see the module's
     /// note): a superset of them, each once. `f` returns the radius r the rest of the walk
     /// must cover (the caller's tube may shrink while it is walked; `r0` to begin with).
-    /// Within a band the cells are walked in square rings around the ray's cell, outwards:
-    /// a point of ring k is at least (k − 1)·c from w_s in direction, so the walk stops at the
-    /// first ring beyond r (1 + |w_s|)/z_b. Returns the cells visited.
+    /// Within a band the cells are walked row by row outwards from the ray's, each row's cells
+    /// within the direction tolerance r (1 + |w_s|)/z_b of w_s for the r of the moment, until
+    /// a row lies beyond it on both sides. Returns the cells visited.
     ///
     /// Bounded work: O(cells visited + items visited); in each band the cells within
     /// r₀ (1 + |w_s|)/z_b of w_s (+ one ring), ≤ [`GRID_CELLS`] in all.
@@ -307,50 +307,64 @@ impl Grid {
             return self.cells as u64;
         }
         let grow = (1.0 + libm::sqrt(u_s * u_s + v_s * v_s)) * (1.0 + 1e-12);
-        let (nu, nv) = (self.nu as isize, self.nv as isize);
+        let nv = self.nv as isize;
         let iu0 = self.coord(u_s, self.w_lo.0, self.nu) as isize;
         let iv0 = self.coord(v_s, self.w_lo.1, self.nv) as isize;
-        let rings_max = nu.max(nv);
         let mut visited = 0u64;
         for (&slot, &z_b) in self.slot.iter().zip(self.z_band.iter()) {
             if slot >= BANDS || !(z_b > 0.0 && z_b.is_finite()) {
                 continue;
             }
             let base = slot * self.per_band;
-            let (k_from, k_to) = match rings {
-                Rings::All => (0, rings_max),
-                Rings::First => (0, 0),
-                Rings::Rest => (1, rings_max),
-            };
-            for k in k_from..=k_to {
-                // Ring k holds no point within r of the ray once (k − 1)·c > r (1 + |w_s|)/z_b.
-                if k >= 1 && (k - 1) as f64 * self.c * z_b > r * grow {
-                    break;
-                }
-                let (v_lo, v_hi) = ((iv0 - k).max(0), (iv0 + k).min(nv - 1));
-                let (u_lo, u_hi) = ((iu0 - k).max(0), (iu0 + k).min(nu - 1));
-                for iv in v_lo..=v_hi {
-                    let edge = iv == iv0 - k || iv == iv0 + k;
-                    // On the ring's top and bottom rows every cell; between, the two ends.
-                    let step = if edge || k == 0 { 1 } else { 2 * k };
-                    let mut iu = if edge || k == 0 { u_lo } else { iu0 - k };
-                    // The row's distance from w_s in v (0 inside it).
-                    let cv = self.w_lo.1 + iv as f64 * self.c;
-                    let dv = (cv - v_s).max(v_s - cv - self.c).max(0.0);
-                    while iu <= u_hi {
-                        let cu = self.w_lo.0 + iu as f64 * self.c;
-                        let du = (cu - u_s).max(u_s - cu - self.c).max(0.0);
-                        // A cell whose box is farther than r (1 + |w_s|)/z_b from w_s holds no
-                        // point within r of the ray.
-                        let a = r * grow;
-                        let near = k == 0 || (du * du + dv * dv) * (z_b * z_b) <= a * a;
-                        if iu >= u_lo && near {
-                            visited += 1;
-                            let cell = base + iu as usize + self.nu * iv as usize;
-                            visit(cell, &mut r);
-                        }
-                        iu += step;
+            if rings == Rings::First {
+                visited += 1;
+                visit(base + iu0 as usize + self.nu * iv0 as usize, &mut r);
+                continue;
+            }
+            // Rows outwards from the ray's (iv0, iv0 + 1, iv0 − 1, …): each one's cells within
+            // the direction tolerance a = r (1 + |w_s|)/z_b of w_s (for the r of the moment),
+            // until a row's distance from w_s exceeds it on both sides.
+            let (mut up, mut down) = (true, true);
+            for step in 0..(2 * nv + 1) {
+                let (iv, going_up) = if step % 2 == 0 {
+                    (iv0 + step / 2, true)
+                } else {
+                    (iv0 - (step + 1) / 2, false)
+                };
+                if (going_up && !up) || (!going_up && !down) {
+                    if !up && !down {
+                        break;
                     }
+                    continue;
+                }
+                if iv < 0 || iv >= nv {
+                    if going_up {
+                        up = false;
+                    } else {
+                        down = false;
+                    }
+                    continue;
+                }
+                let a = r * grow / z_b;
+                let cv = self.w_lo.1 + iv as f64 * self.c;
+                let dv = (cv - v_s).max(v_s - cv - self.c).max(0.0);
+                if !(dv <= a) {
+                    if going_up {
+                        up = false;
+                    } else {
+                        down = false;
+                    }
+                    continue;
+                }
+                let half = libm::sqrt(a * a - dv * dv);
+                let u_lo = self.coord(u_s - half, self.w_lo.0, self.nu);
+                let u_hi = self.coord(u_s + half, self.w_lo.0, self.nu);
+                for iu in u_lo..=u_hi {
+                    if rings == Rings::Rest && iv == iv0 && iu as isize == iu0 {
+                        continue;
+                    }
+                    visited += 1;
+                    visit(base + iu + self.nu * iv as usize, &mut r);
                 }
             }
         }
