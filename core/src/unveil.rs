@@ -502,7 +502,7 @@ impl CaptureRay {
     /// `limit` (the tight bound is ≥ the plain one, so a caller's `> limit` decision is the
     /// same; the build skips the tightening of pairs it would refuse anyway).
     /// Bounded work: O(1), ≤ 3 sqrt.
-    #[inline]
+    #[inline(always)]
     fn slack_below(&self, p_o: Vec3, reach: f64, limit: f64) -> f64 {
         let (ab, l2, l) = (self.ab, self.l2, self.l);
         let aq = p_o - self.p_c0;
@@ -1029,10 +1029,10 @@ impl PairIndex {
                     grid.build(obs.get(..n_kept).unwrap_or(&[]), p_c0, axis0, items, list2);
                     grid_ready = true;
                 }
-                let seg = Seg::new(p_c0, c, r + rho);
+                let seg = Trumpet::new(p_c0, c, rho, reach, sel.limit, tol, p_c0.amax());
                 let mut n = 0usize;
                 let mut keep = |k: u32| {
-                    if obs.get(k as usize).is_some_and(|&p_o| seg.near(p_o)) {
+                    if obs.get(k as usize).is_some_and(|&p_o| seg.admits(p_o)) {
                         if let Some(x) = list2.get_mut(n) {
                             *x = k;
                         }
@@ -1387,6 +1387,100 @@ impl Seg {
         let t = t.max(0.0).min(1.0);
         let d = aq - self.ab * t;
         d.dot(&d) <= self.r2
+    }
+}
+
+/// The cull of one pivot group by the tight slack ([`reach_slack`]) rather than the plain
+/// distance: a superset of the obstacles any of the group's pivots keeps at slack ≤ `limit`.
+///
+/// Why it holds. For one pivot (ray length L, the obstacle's projection s = λL, its distance h
+/// to the line, P = h − reach), a kept pair has plain ≤ limit, so h ≤ reach + limit; where the
+/// tight bound is computed, a = h(1 − sin²θ) − reach ≥ P/2 and sin θ = min(t, ½, √(P/2h)),
+/// so keeping it (tight − allowance ≤ limit, m = limit + allowance) needs P ≤ 2(1 − λ)m, or
+/// s ≤ 2m, or P ≤ 2(reach + limit)(m/s)²; the bound's fallbacks (λ ≤ 0, 1 − λ < 10⁻³,
+/// h ≤ reach) keep at most the plain cylinder. For a group with central segment p_c → c
+/// (length L_c) and radius ρ, every pivot's s lies within σ = ‖p_o − p_c‖ ρ/(L_c − ρ) of the
+/// central s_c, its L within ρ of L_c, and its line distance h ≥ h_c − λρ. So the obstacle is
+/// kept by some pivot only if h_c ≤ reach + λ_max ρ + max(2 u_max m, 2 (reach + limit)(m/s_min)²)
+/// — or anywhere in the plain cylinder when s_min ≤ 2m or the λ range meets [1 − 10⁻³, 1).
+/// Tested against the brute force (the kept sets are equal).
+#[derive(Clone, Copy, Debug)]
+struct Trumpet {
+    seg: Seg,
+    l_c: f64,
+    rho: f64,
+    kappa: f64,
+    reach: f64,
+    limit: f64,
+    m: f64,
+    tol: f64,
+    /// False when the tight part cannot apply (limit ≤ 0, a group as wide as its ray, a
+    /// degenerate ray): only the plain cylinder culls.
+    tight: bool,
+}
+
+impl Trumpet {
+    /// The cull of the group (c, ρ) at `limit` [m]; `tol` the build's rounding allowance,
+    /// `p_c_amax` = max |p_c| (for the bound's allowance). Bounded work: O(1).
+    #[inline]
+    fn new(p_c: Vec3, c: Vec3, rho: f64, reach: f64, limit: f64, tol: f64, p_c_amax: f64) -> Self {
+        let seg = Seg::new(p_c, c, limit + reach + tol + rho);
+        let l_c = (c - p_c).norm();
+        // The largest allowance of slack_below over the group's pivots (+ the obstacle's own
+        // term, bounded through the plain cylinder's reach of p_c).
+        let allowance =
+            1e-11 * (1.0 + p_c_amax + l_c + rho) + 1e-11 * (p_c_amax + l_c + rho + reach + limit);
+        let m = limit + allowance + tol;
+        let tight = limit > 0.0 && l_c > 2.0 * rho && l_c.is_finite() && m.is_finite();
+        Trumpet {
+            seg,
+            l_c,
+            rho,
+            kappa: if tight { rho / (l_c - rho) } else { 0.0 },
+            reach,
+            limit,
+            m,
+            tol,
+            tight,
+        }
+    }
+
+    /// True unless no pivot of the group can keep `p_o` (see the type's note; NaN → true).
+    /// Bounded work: O(1), ≤ 2 sqrt.
+    #[inline]
+    fn admits(&self, p_o: Vec3) -> bool {
+        let aq = p_o - self.seg.a;
+        let t = aq.dot(&self.seg.ab) * self.seg.inv_l2;
+        #[allow(clippy::manual_clamp)]
+        let tc = t.max(0.0).min(1.0);
+        let d = aq - self.seg.ab * tc;
+        if d.dot(&d) > self.seg.r2 {
+            return false;
+        }
+        if !self.tight {
+            return true;
+        }
+        let q2 = aq.dot(&aq);
+        let s_c = t * self.l_c;
+        let sigma = libm::sqrt(q2) * self.kappa;
+        let s_lo = s_c - sigma;
+        let s_hi = s_c + sigma;
+        let m = self.m;
+        if !(s_lo > 2.0 * m) {
+            return true;
+        }
+        let lam_lo = s_lo / (self.l_c + self.rho);
+        let lam_hi = s_hi / (self.l_c - self.rho);
+        if !(lam_hi < 1.0 - REACH_U_MIN || lam_lo >= 1.0) {
+            // The λ range meets the fallback band [1 − 10⁻³, 1): the plain cylinder.
+            return true;
+        }
+        let u_max = (1.0 - lam_lo).max(0.0);
+        let shell = 2.0 * (self.reach + self.limit) * (m / s_lo) * (m / s_lo);
+        let e = (2.0 * u_max * m).max(shell);
+        let rad = self.reach + lam_hi.max(0.0) * self.rho + e + self.tol;
+        let h2 = q2 - s_c * s_c;
+        !(h2 > rad * rad)
     }
 }
 

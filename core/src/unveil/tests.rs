@@ -1073,3 +1073,55 @@ fn grid_walks_keep_exactly_the_brute_force_pairs() {
         assert!(truncated >= 2, "{truncated}");
     });
 }
+
+/// The tight group cull never refuses an obstacle that one of the group's pivots keeps: seeded
+/// random groups (up to a quarter of the ray wide) and obstacles around the stem, behind it,
+/// near the camera and on the rays, at every limit sign, against each pivot's reach_slack.
+#[test]
+fn trumpet_admits_every_obstacle_a_pivot_of_the_group_keeps() {
+    let mut rng = Rng(0xBA55_0031);
+    let reach = PAPER.d_a + PAPER.d_o;
+    let (mut kept, mut refused) = (0u64, 0u64);
+    for _ in 0..40_000 {
+        let p_c = rng.vec(0.5);
+        let l = rng.range(0.05, 0.6);
+        let c = p_c + rng.unit() * l;
+        let rho = l * [0.0, 0.002, 0.01, 0.05, 0.25][(rng.next_u64() % 5) as usize];
+        let pivots: Vec<Vec3> = (0..GROUP)
+            .map(|_| c + rng.unit() * (rho * rng.f()))
+            .collect();
+        let (c_g, rho_g) = {
+            let m = pivots.iter().fold(Vec3::zeros(), |a, p| a + p) / GROUP as f64;
+            let r = pivots.iter().map(|p| (p - m).norm()).fold(0.0, f64::max);
+            (m, r)
+        };
+        let limit = rng.range(-0.5 * reach, 0.04);
+        let tr = Trumpet::new(p_c, c_g, rho_g, reach, limit, SLACK_EPS, p_c.amax());
+        for _ in 0..20 {
+            let p_s = pivots[(rng.next_u64() % GROUP as u64) as usize];
+            let o = match rng.next_u64() % 4 {
+                0 => c + rng.vec(0.05),
+                1 => p_c + (p_s - p_c) * rng.range(-0.1, 1.2) + rng.unit() * (0.04 * rng.f()),
+                2 => p_c + rng.vec(0.05),
+                _ => p_s + (p_s - p_c).normalize() * rng.range(0.0, 0.05) + rng.vec(0.02),
+            };
+            let keeps = pivots
+                .iter()
+                .any(|&q| reach_slack(o, p_c, q, reach) <= limit);
+            if keeps {
+                kept += 1;
+                assert!(
+                    tr.admits(o),
+                    "refused a kept obstacle: {o:?} {p_c:?} {c_g:?} {rho_g} {limit}"
+                );
+            } else if !tr.admits(o) {
+                refused += 1;
+            }
+        }
+    }
+    // Both sides are well populated (the cull is not the whole space, nor empty).
+    assert!(
+        kept > 20_000 && refused > 20_000,
+        "{kept} kept, {refused} refused"
+    );
+}
