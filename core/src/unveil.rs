@@ -82,6 +82,11 @@ pub const PAIR_BUF: usize = 2 * PAIR_CAP;
 /// queries each pivot's own tube instead.
 pub const GROUP: usize = 8;
 
+/// Groups per block: while the survivors are scanned ([`GROUP_SCAN`]), a block of 8 groups (64
+/// lab pivots, ≈ 2.5 cm of stem) culls them once for its groups, which then scan only its
+/// list.
+pub const BLOCK: usize = 8;
+
 /// Survivors of the whole-stem cull up to which a pivot group scans them all rather than walk
 /// the grid ([`grid`]): a walk visits cells, most of them empty in a lab frame, so below a few
 /// thousand obstacles the scan is the cheaper (a lab frame keeps ≈ 1,800).
@@ -702,6 +707,7 @@ pub struct PairIndex {
     /// The grid over `obs` and its items (indices into `obs`, by cell), and the candidates of
     /// the current pivot group (build only).
     grid: Grid,
+    list0: [u32; FRAME_CAP],
     list1: [u32; FRAME_CAP],
     list2: [u32; FRAME_CAP],
     /// The kept pairs (`..n_pairs`, ≤ [`PAIR_CAP`]) in evaluation order; during a build, the
@@ -746,6 +752,7 @@ impl PairIndex {
             obs: [Vec3::new(0.0, 0.0, 0.0); FRAME_CAP],
             obs_orig: [0; FRAME_CAP],
             grid: Grid::new(),
+            list0: [0; FRAME_CAP],
             list1: [0; FRAME_CAP],
             list2: [0; FRAME_CAP],
             pairs: [Pair::ZERO; PAIR_BUF],
@@ -951,10 +958,22 @@ impl PairIndex {
             self.exact_radius = f64::INFINITY;
             return BuildStatus::Complete;
         };
-        let seg0 = Seg::new(p_c0, c0, big_r + rho0 + tol);
+        let r0 = big_r + rho0 + tol;
+        let seg0 = Seg::new(p_c0, c0, r0);
+        // The tube's box first: most points of a frame (the background) leave on a compare.
+        let (box_lo, box_hi) = (
+            p_c0.inf(&c0) - Vec3::repeat(r0),
+            p_c0.sup(&c0) + Vec3::repeat(r0),
+        );
         let mut n_kept = 0usize;
         for (i, &p_o) in obstacles.iter().enumerate() {
-            if seg0.near(p_o) {
+            let in_box = p_o.x >= box_lo.x
+                && p_o.x <= box_hi.x
+                && p_o.y >= box_lo.y
+                && p_o.y <= box_hi.y
+                && p_o.z >= box_lo.z
+                && p_o.z <= box_hi.z;
+            if in_box && seg0.near(p_o) {
                 if let (Some(o), Some(oi)) =
                     (self.obs.get_mut(n_kept), self.obs_orig.get_mut(n_kept))
                 {
@@ -998,21 +1017,34 @@ impl PairIndex {
         // thin. The kept set does not depend on the order (the buffer keeps the smallest in
         // the total order).
         let n_groups = n_fin.div_ceil(GROUP);
-        let bits = usize::BITS - n_groups.saturating_sub(1).leading_zeros();
+        // The i-th group searched, its block and pivot range: while the survivors are scanned,
+        // blocks of BLOCK groups in bit-reversed order and a block's groups in order (they
+        // share the block's list); on the grid, the groups themselves in bit-reversed order.
+        let per = if use_grid { 1 } else { BLOCK };
+        let n_blocks = n_groups.div_ceil(per);
+        let bits = usize::BITS - n_blocks.saturating_sub(1).leading_zeros();
         let group_at = |i: usize| {
-            let g = if bits == 0 {
+            let (bi, w) = (i / per, i % per);
+            let b = if bits == 0 {
                 0
             } else {
-                i.reverse_bits() >> (usize::BITS - bits)
+                bi.reverse_bits() >> (usize::BITS - bits)
             };
-            (g < n_groups).then(|| (g * GROUP, ((g + 1) * GROUP).min(n_fin)))
+            let g = b * per + w;
+            (b < n_blocks && g < n_groups)
+                .then(|| (g / BLOCK, g * GROUP, ((g + 1) * GROUP).min(n_fin)))
         };
+        let steps = (1usize << bits) * per;
+        // The current block's survivors of its own cull (scan path only).
+        let mut block_of_list0 = usize::MAX;
+        let mut n0 = 0usize;
+        let list0 = &mut self.list0;
         // Whether the pivots walk the grid in two passes: first each one's own ray cells, to
         // fill the buffer with near pairs and set its threshold, then the rest of each tube,
         // thin by then. Chosen when the first group alone could overflow the buffer.
         let mut two_pass = false;
-        for i in 0..(1usize << bits) {
-            let Some((from, to)) = group_at(i) else {
+        for i in 0..steps {
+            let Some((b, from, to)) = group_at(i) else {
                 continue;
             };
             let Some((c, rho)) = group_centre(stem_buf, order, from, to) else {
@@ -1043,7 +1075,39 @@ impl PairIndex {
                 if use_grid {
                     grid.tube(c, r + rho, Rings::All, &items[..], keep);
                 } else {
-                    for k in 0..n_kept as u32 {
+                    if block_of_list0 != b {
+                        // The block's own cull of every survivor, once per block.
+                        let b_to = ((b + 1) * BLOCK * GROUP).min(n_fin);
+                        let b_from = b * BLOCK * GROUP;
+                        if let Some((c1, rho1)) = group_centre(stem_buf, order, b_from, b_to) {
+                            let tr1 = Trumpet::new(
+                                p_c0,
+                                c1,
+                                rho1,
+                                reach,
+                                r - reach - tol,
+                                tol,
+                                p_c0.amax(),
+                            );
+                            n0 = 0;
+                            for (k, &p_o) in obs.iter().enumerate().take(n_kept) {
+                                if tr1.admits(p_o) {
+                                    if let Some(x) = list0.get_mut(n0) {
+                                        *x = k as u32;
+                                    }
+                                    n0 += 1;
+                                }
+                            }
+                            block_of_list0 = b;
+                        } else {
+                            for (k, x) in list0.iter_mut().enumerate().take(n_kept) {
+                                *x = k as u32;
+                            }
+                            n0 = n_kept.min(FRAME_CAP);
+                            block_of_list0 = b;
+                        }
+                    }
+                    for &k in list0.iter().take(n0) {
                         keep(k);
                     }
                 }
@@ -1090,8 +1154,8 @@ impl PairIndex {
                 grid.build(obs.get(..n_kept).unwrap_or(&[]), p_c0, axis0, items, list2);
             }
             for rings in [Rings::First, Rings::Rest] {
-                for i in 0..(1usize << bits) {
-                    let Some((from, to)) = group_at(i) else {
+                for i in 0..steps {
+                    let Some((_, from, to)) = group_at(i) else {
                         continue;
                     };
                     for &j in order.iter().take(to).skip(from) {
