@@ -1120,9 +1120,13 @@ impl PairIndex {
                         continue;
                     };
                     let ray = CaptureRay::new(p_c0, p_s);
+                    // The pivot's own tight cull (a group of one) before its exact tests.
+                    let own = Trumpet::new(p_c0, p_s, 0.0, reach, sel.limit, tol, p_c0.amax());
                     for &k in list2.iter().take(n2) {
                         if let Some(&p_o) = obs.get(k as usize) {
-                            sel.offer(ray.slack_below(p_o, reach, sel.limit), j as u32, k);
+                            if own.admits(p_o) {
+                                sel.offer(ray.slack_below(p_o, reach, sel.limit), j as u32, k);
+                            }
                         }
                     }
                 }
