@@ -676,12 +676,14 @@ pub struct UnveilEval {
 /// so that step is cheap").
 ///
 /// Built at ingest from the camera position at capture, the stem points (pivots) and every
-/// non-stem point (obstacles): the pivots sorted along the stem and grouped, the obstacles culled
-/// exactly in three levels (whole stem, groups of [`GROUP_1`], sub-groups of [`GROUP_2`]: the
-/// ones within R + ρ of the level's central segment, R = d_a + d_o + margin), then the pairs
-/// whose slack ([`reach_slack`]: at least their point–segment distance − (d_a + d_o)) is
-/// ≤ margin, sorted by slack. Each cycle then sums only the prefix with slack
-/// ≤ ‖p_c(t) − p_c(capture)‖.
+/// non-stem point (obstacles): the pivots sorted along the stem and grouped ([`GROUP`]), the
+/// obstacles culled exactly to the whole stem's reach, then to each block's and group's by the
+/// tight slack (the cone and shell [`reach_slack`] allows around each ray, widened by the
+/// group's spread) — scanned when few, found through a grid of view directions
+/// ([`grid`]) when many, each pivot's tube shrinking to the candidate buffer's threshold once
+/// it overflows — then the pairs whose slack ([`reach_slack`]: at least their point–segment
+/// distance − (d_a + d_o)) is ≤ margin, the [`PAIR_CAP`] smallest by (slack, j, k), sorted.
+/// Each cycle then sums only the prefix with slack ≤ ‖p_c(t) − p_c(capture)‖.
 ///
 /// Memory ≈ 2.1 MB, all inline and owned by the caller: box it once on a host (or put it in a
 /// `static`); never build one on a small stack.
@@ -813,18 +815,25 @@ impl PairIndex {
     /// taken as 0, i.e. exact only at p_c0). The parameters are stored and used by
     /// [`PairIndex::v_cu`].
     ///
-    /// Bounded work, with G₁ = [`GROUP_1`], G₂ = [`GROUP_2`], n_S' ≤ n_S the finite pivots:
-    /// O(n_S log n_S) to sort the pivots along the stem; n_O squared-distance tests against the
-    /// whole stem's central segment (level 0, leaving n_O' obstacles); ⌈n_S'/G₁⌉ · n_O' tests
-    /// (level 1, leaving n₁ per group); ⌈n_S'/G₂⌉ · n₁ tests (level 2, leaving n₂ per
-    /// sub-group); n_S' · n₂ exact slacks ([`reach_slack`], O(1)); each of the C candidates O(1)
-    /// (appended to the [`PAIR_BUF`] buffer, or refused against the threshold), plus at most
-    /// ⌈(C − PAIR_BUF)/PAIR_CAP⌉ + 1 cuts of the buffer, each a sort of ≤ [`PAIR_BUF`] pairs
-    /// (O(PAIR_BUF + SORT_BUCKETS) bucket sort with per-bucket insertion (≤ 24) or heap sort,
-    /// ≤ O(PAIR_BUF log PAIR_BUF)). Worst case (every obstacle near every ray):
-    /// n_O (1 + n_S/G₁ + n_S/G₂ + n_S) tests and O(n_S · n_O) candidates, i.e.
-    /// O(n_S · n_O + (n_S · n_O / PAIR_CAP) · PAIR_BUF log PAIR_BUF); a lab frame tests ≈ 10⁵
-    /// pairs.
+    /// Bounded work, with n_S' ≤ n_S the finite pivots, G = [`GROUP`], B = [`BLOCK`], n_O' the
+    /// obstacles left by the whole-stem cull and C the pairs offered to the candidate buffer:
+    /// - O(n_S log n_S) to sort the pivots along the stem; n_O box and segment tests (the
+    ///   whole-stem cull);
+    /// - n_O' ≤ [`GROUP_SCAN`]: ⌈n_S'/(B·G)⌉ · n_O' tight block culls, then per group its
+    ///   block's list, per pivot its group's list (a tight cull and an exact slack each):
+    ///   ≤ n_S' · n_O' ≤ 2,048 · 4,096 exact slacks;
+    /// - n_O' > [`GROUP_SCAN`]: the view grid, O(n_O' + cells) (cells ≤ [`grid::GRID_CELLS`]),
+    ///   then ≤ ⌈n_S'/G⌉ group walks and ≤ 2 walks per pivot, each O(cells within its tube's
+    ///   direction tolerance + their obstacles) ≤ O(cells + n_O');
+    /// - each of the C offered pairs O(1), and ≤ C/[`PAIR_CAP`] + 1 cuts of the buffer, each
+    ///   O([`PAIR_BUF`] + [`SORT_BUCKETS`]) plus the sort of one bucket (≤ O(PAIR_BUF log
+    ///   PAIR_BUF) when every slack ties); C ≤ n_S' · n_O'.
+    ///
+    /// So the worst case stays O(n_S · (n_O + cells) + (n_S · n_O / PAIR_CAP) · PAIR_BUF log
+    /// PAIR_BUF) — a frame whose every obstacle lies at one slack from every ray offers every
+    /// pair — while the work of a frame grows with the pairs near its rays: the tubes shrink to
+    /// the buffer's threshold as it falls, so a frame crowded along every ray offers
+    /// ≈ 10⁵ pairs (the bench's adversarial frame, docs/wcet.md) and a lab frame ≈ 3 · 10⁴.
     pub fn build(
         &mut self,
         p_c0: Vec3,
@@ -1333,10 +1342,10 @@ impl PairIndex {
     pub fn is_empty(&self) -> bool {
         self.n_pairs == 0
     }
-    /// Pairs that qualified at build (> [`PAIR_CAP`] means truncation). Exact up to the
-    /// candidate buffer's first cut; after it, a pair the cut's threshold refuses on its plain
-    /// distance bound alone is counted without its tight slack, so the count is then an upper
-    /// bound (and > [`PAIR_CAP`] either way).
+    /// Pairs that qualified at build (> [`PAIR_CAP`] means truncation). Exact when the
+    /// candidate buffer was never cut; after a cut, the tubes shrink to its threshold and the
+    /// pairs they no longer reach are not counted, so the count is then only known to exceed
+    /// [`PAIR_CAP`].
     pub fn candidates(&self) -> u64 {
         self.candidates
     }
