@@ -35,6 +35,9 @@ use crate::config::CameraArm;
 use crate::Vec3;
 use nalgebra::Vector6;
 
+mod eval;
+pub use eval::{ln_1m, rsqrt_iter, LN_1M_REL_ERR, RSQRT_ITER_REL_ERR};
+
 /// A pivot closer to the camera than this [m] gives no ray (eq. 7 divides by ‖p̄_cs‖²): its
 /// terms are zero. 1 nm is far below the camera's resolution.
 pub const MIN_RAY: f64 = 1e-9;
@@ -285,96 +288,14 @@ pub fn omega_jk(p_c: Vec3, p_s: Vec3, p_o: Vec3, p: &UnveilParams) -> (Vec3, Vec
     (arm.cross(&u) / n2, p_cs)
 }
 
-/// One pivot's ray p̄_cs = p_s − p_c for the current camera position: what every pair of
-/// that pivot shares, computed once per pivot per cycle (see [`PairIndex::v_cu`]).
-#[derive(Clone, Copy, Debug, PartialEq)]
-struct Ray {
-    /// The pivot p_s [m].
-    p_s: Vec3,
-    /// p̄_cs = p_s − p_c [m].
-    p_cs: Vec3,
-    /// ‖p̄_cs‖ [m], NaN for a ray shorter than [`MIN_RAY`] or not finite (no pair of the pivot
-    /// then passes the interval test of eq. (10): every comparison with NaN is false).
-    l: f64,
-    /// ‖p̄_cs‖² [m²].
-    l2: f64,
-}
-
-impl Ray {
-    const ZERO: Ray = Ray {
-        p_s: Vec3::new(0.0, 0.0, 0.0),
-        p_cs: Vec3::new(0.0, 0.0, 0.0),
-        l: f64::NAN,
-        l2: f64::NAN,
-    };
-
-    /// The ray from `p_c` to the pivot `p_s`. Bounded work: O(1), one sqrt.
-    #[inline]
-    fn new(p_c: Vec3, p_s: Vec3) -> Ray {
-        let p_cs = p_s - p_c;
-        let l = p_cs.norm();
-        let l = if l >= MIN_RAY && l.is_finite() {
-            l
-        } else {
-            f64::NAN
-        };
-        Ray {
-            p_s,
-            p_cs,
-            l,
-            l2: l * l,
-        }
-    }
-}
-
-/// One pair's ω_j,k (eqs. 7, 9, 10), from its pivot's [`Ray`]: `None` unless t lies in the open
-/// interval (0, ‖p̄_cs‖) and r̂ < d_a. The same decisions as [`omega_jk`] (the floor, the
-/// fallback direction), with the scalar factors of eqs. (9)–(10) folded into one:
-/// ω = (p̂ − p_s) × (p̂ − p_o) · s / (‖p̂ − p_o‖ ‖p̂ − p_s‖²), s the gain of [`barrier_gain`]
-/// (equal to `omega_jk`'s form up to rounding, tested). What every cycle evaluates per kept
-/// pair. Bounded work: O(1), one sqrt, one log1p, three divisions.
-#[inline]
-fn pair_omega(p_c: Vec3, ray: &Ray, p_o: Vec3, p: &UnveilParams) -> Option<Vec3> {
-    let p_co = p_o - p_c;
-    let dot = ray.p_cs.dot(&p_co);
-    let t = dot / ray.l;
-    // Eq. (10): only the open interval (false for a NaN `l`).
-    if !(t > 0.0 && t < ray.l) {
-        return None;
-    }
-    // Eq. (7), middle case.
-    let ph = p_c + ray.p_cs * (dot / ray.l2);
-    let d = ph - p_o;
-    let dist = d.norm();
-    let r_hat = dist - p.d_o;
-    if !(r_hat < p.d_a) {
-        return None;
-    }
-    let arm = ph - ray.p_s;
-    let n2 = arm.dot(&arm);
-    if !(n2 > 0.0) {
-        return None;
-    }
-    // Eq. (9), the gain s of barrier_gain as num / den.
-    let r = r_hat.max(p.barrier_floor);
-    let x = (p.d_a - r) / p.d_a;
-    let den = r * (2.0 * p.d_a - r);
-    let num = -2.0 * (p.d_a - r) * libm::log1p(-x * x);
-    // Eqs. (9)–(10): ω = arm × u / ‖arm‖², u = s (p̂ − p_o)/‖p̂ − p_o‖.
-    Some(if dist >= MIN_DIRECTION && dist.is_finite() {
-        arm.cross(&d) * (num / (den * dist * n2))
-    } else {
-        arm.cross(&fallback_normal(ray.p_cs)) * (num / (den * n2))
-    })
-}
-
-/// One pair's term of eq. (12) before k_c: [S(p̄_cs) ω_j,k; ω_j,k], ω_j,k as the cycle computes
-/// it ([`pair_omega`]; zero where that gives none). Bounded work: O(1).
+/// One pair's term of eq. (12) before k_c: [S(p̄_cs) ω_j,k; ω_j,k], ω_j,k exactly as the cycle
+/// computes it ([`eval::lane`], [`ln_1m`], [`rsqrt_iter`], the fallback direction; zero where
+/// the pair does not contribute). Equal to [`omega_jk`]'s form up to rounding (tested).
+/// Bounded work: O(1).
 pub fn pair_term(p_c: Vec3, p_s: Vec3, p_o: Vec3, p: &UnveilParams) -> Vector6<f64> {
-    let ray = Ray::new(p_c, p_s);
-    match pair_omega(p_c, &ray, p_o, p) {
+    match eval::pair_omega(p_c, p_s, p_o, p) {
         Some(w) => {
-            let v = ray.p_cs.cross(&w);
+            let v = (p_s - p_c).cross(&w);
             Vector6::new(v.x, v.y, v.z, w.x, w.y, w.z)
         }
         None => Vector6::zeros(),
@@ -705,10 +626,12 @@ pub struct PairIndex {
     /// Bucket cursors and ends of the final sort (build only).
     bucket_next: [u32; SORT_BUCKETS],
     bucket_end: [u32; SORT_BUCKETS],
-    /// Per-cycle scratch of [`PairIndex::v_cu`]: each pivot's ray for the current p_c and its
-    /// ω_s_j (eq. 11) summed over the evaluated pairs.
-    rays: [Ray; STEM_CAP],
+    /// Per-cycle scratch of [`PairIndex::v_cu`]: each pivot's ω_s_j (eq. 11) summed over the
+    /// evaluated pairs.
     omega: [Vec3; STEM_CAP],
+    /// The kept pairs packed for the per-cycle sum (structure of arrays in slack order, see
+    /// `unveil/eval.rs`), and its per-pair scratch.
+    eval: eval::EvalPairs,
 }
 
 impl Default for PairIndex {
@@ -745,8 +668,8 @@ impl PairIndex {
             n_pairs: 0,
             bucket_next: [0; SORT_BUCKETS],
             bucket_end: [0; SORT_BUCKETS],
-            rays: [Ray::ZERO; STEM_CAP],
             omega: [Vec3::new(0.0, 0.0, 0.0); STEM_CAP],
+            eval: eval::EvalPairs::new(),
         }
     }
 
@@ -782,6 +705,7 @@ impl PairIndex {
         for (d, s) in self.pairs.iter_mut().zip(src.pairs.iter()).take(n_p) {
             *d = *s;
         }
+        self.eval.copy_from(&src.eval);
     }
 
     /// Forgets the last build.
@@ -831,6 +755,11 @@ impl PairIndex {
         if self.status == BuildStatus::BadInput {
             self.n_pairs = 0;
         }
+        // The kept pairs in the per-cycle layout (O(pairs) copies).
+        let n_p = self.n_pairs.min(PAIR_CAP);
+        let (n_s, n_o) = (self.n_s.min(STEM_CAP), self.n_o.min(FRAME_CAP));
+        self.eval
+            .pack(&self.pairs[..n_p], &self.stem[..n_s], &self.obs[..n_o]);
         self.status
     }
 
@@ -1060,16 +989,23 @@ impl PairIndex {
     /// Eq. (12) for the camera at `p_c_now` [m], unfiltered, from the kept pairs whose slack is
     /// ≤ ‖p_c_now − p_c(capture)‖ (+ [`SLACK_EPS`]), in slack order (deterministic).
     ///
-    /// Exact (= [`v_cu_brute`] on the build's inputs, up to summation order) and
-    /// [`UnveilStatus::Exact`] while ‖Δp_c‖ ≤ [`PairIndex::exact_radius`]; otherwise the sum
-    /// over all kept pairs with status [`UnveilStatus::OutOfMargin`] or
-    /// [`UnveilStatus::Truncated`] (the caller decides: rebuild or degrade). Never NaN/∞.
+    /// Exact (= [`v_cu_brute`] on the build's inputs, up to summation order and the rounding of
+    /// [`ln_1m`] and [`rsqrt_iter`]) and [`UnveilStatus::Exact`] while
+    /// ‖Δp_c‖ ≤ [`PairIndex::exact_radius`]; otherwise the sum over all kept pairs with status
+    /// [`UnveilStatus::OutOfMargin`] or [`UnveilStatus::Truncated`] (the caller decides:
+    /// rebuild or degrade). Never NaN/∞.
     ///
-    /// Takes `&mut self` only for its per-cycle scratch (each pivot's ray and ω_s_j): the
-    /// result depends on the build and `p_c_now` alone.
+    /// The pair terms are the vectorised, branch-free pass of `unveil/eval.rs` (each term the
+    /// bits of [`pair_term`]), summed into ω_s_j in slack order, then the pivots in index order:
+    /// the same bits run to run, build to build and on every IEEE-754 binary64 target.
     ///
-    /// Bounded work: n_S rays (one sqrt each, n_S ≤ [`STEM_CAP`]), the evaluated pairs
-    /// (≤ [`PAIR_CAP`], one sqrt and one log1p each) and n_S cross products.
+    /// Takes `&mut self` only for its per-cycle scratch (each pivot's ω_s_j, each pair's
+    /// ω_j,k): the result depends on the build and `p_c_now` alone.
+    ///
+    /// Bounded work: a binary search for the prefix (O(log PAIR_CAP)); the evaluated pairs
+    /// (≤ [`PAIR_CAP`]): one branch-free term each (no library call; two per SSE2 instruction),
+    /// a second scalar pass only when a pair needs the fallback direction, and one addition
+    /// into ω_s_j each; n_S pivots (≤ [`STEM_CAP`]): one clear and at most one cross product.
     pub fn v_cu(&mut self, p_c_now: Vec3) -> UnveilEval {
         match self.status {
             BuildStatus::Empty | BuildStatus::BadInput => {
@@ -1103,13 +1039,8 @@ impl PairIndex {
             UnveilStatus::Exact
         };
         let limit = delta + SLACK_EPS;
-        if self
-            .pairs
-            .iter()
-            .take(self.n_pairs)
-            .next()
-            .is_none_or(|p| p.slack > limit)
-        {
+        let n = self.eval.prefix(limit);
+        if n == 0 {
             // No pair in the prefix: V_cu = 0 without touching the pivots.
             return UnveilEval {
                 v_cu: Vector6::zeros(),
@@ -1117,41 +1048,18 @@ impl PairIndex {
                 evaluated: 0,
             };
         }
-        // Each pivot's ray once, and its ω_s_j from zero.
+        // Each pivot's ω_s_j from zero, then eq. (11) over the prefix, in slack order.
         let n_s = self.n_s.min(STEM_CAP);
-        for ((ray, w), &p_s) in self
-            .rays
-            .iter_mut()
-            .zip(self.omega.iter_mut())
-            .zip(self.stem.iter())
-            .take(n_s)
-        {
-            *ray = Ray::new(p_c_now, p_s);
+        for w in self.omega.iter_mut().take(n_s) {
             *w = Vec3::zeros();
         }
-        // Eq. (11): ω_s_j = Σ_k ω_j,k over the prefix, in slack order.
-        let mut evaluated = 0u32;
-        for pair in self.pairs.iter().take(self.n_pairs) {
-            if pair.slack > limit {
-                break;
-            }
-            let j = pair.j as usize;
-            let (Some(ray), Some(&p_o)) = (self.rays.get(j), self.obs.get(pair.k as usize)) else {
-                continue;
-            };
-            evaluated += 1;
-            if let (Some(w), Some(acc)) = (
-                pair_omega(p_c_now, ray, p_o, &self.params),
-                self.omega.get_mut(j),
-            ) {
-                *acc += w;
-            }
-        }
+        self.eval
+            .omega_sums(n, p_c_now, &self.params, &mut self.omega);
         // Eq. (12): V_cu = k_c Σ_j [S(p̄_cs_j); I] ω_s_j, pivots in index order.
         let mut sum = Vector6::zeros();
-        for (ray, w) in self.rays.iter().zip(self.omega.iter()).take(n_s) {
+        for (&p_s, w) in self.stem.iter().zip(self.omega.iter()).take(n_s) {
             if *w != Vec3::zeros() {
-                let v = ray.p_cs.cross(w);
+                let v = (p_s - p_c_now).cross(w);
                 sum += Vector6::new(v.x, v.y, v.z, w.x, w.y, w.z);
             }
         }
@@ -1163,7 +1071,7 @@ impl PairIndex {
             } else {
                 status
             },
-            evaluated,
+            evaluated: n as u32,
         }
     }
 
