@@ -31,11 +31,12 @@ use crate::Vec3;
 
 /// Relative error bound of [`ln_1m`] against `libm::log1p(−x²)` over the barrier's whole
 /// range x² ∈ [0, 1) (a seeded sweep of 3·10⁶ points in the tests; the largest seen is
-/// ≈ 4.5e-16, i.e. ≈ 2 ulp).
+/// 4.8e-16, ≈ 2 ulp).
 pub const LN_1M_REL_ERR: f64 = 1e-15;
 
-/// Relative error bound of [`rsqrt_iter`] against 1/`libm::sqrt` (a seeded sweep of 10⁶
-/// points over 10⁻³⁰⁰ … 10³⁰⁰ in the tests).
+/// Relative error bound of [`rsqrt_iter`] against 1/`libm::sqrt`, and of x · rsqrt_iter(x)
+/// against `libm::sqrt` (a seeded sweep of 10⁶ points over 10⁻³⁰⁰ … 10³⁰⁰ in the tests; the
+/// largest seen are 4.0e-16 and 4.4e-16).
 pub const RSQRT_ITER_REL_ERR: f64 = 1e-15;
 
 /// ln(1 − x²) for `x2` = x² ∈ [0, 1], what eq. (9)'s gain needs per pair: x = (d_a − r̂)/d_a
@@ -91,17 +92,18 @@ pub fn ln_1m(x2: f64) -> f64 {
 }
 
 /// 1/√x by Newton's iteration y ← y (3/2 − (x/2) y²) from the exponent-halving guess (the
-/// bits halved and subtracted from those of 2^1534.5 · 1: within 6.1 % of 1/√x for every
-/// normal x), four times (relative error 6.1e-2 → 5.6e-3 → 4.7e-5 → 3.3e-9 → below
-/// rounding): within [`RSQRT_ITER_REL_ERR`] of 1/√x for every normal x > 0. Only × and −
-/// and bit operations (no division: the library's sqrt is an opaque instruction per value
-/// and would keep the pair loop from vectorising), the same bits on every IEEE-754 target.
-/// x = 0 or subnormal gives a finite result ≥ 2⁵¹⁰ (so x · rsqrt_iter(x) ≤ 2⁻⁵¹⁰, below
-/// [`MIN_DIRECTION`], which is all the caller asks of it there); +∞ or NaN give NaN.
-/// Bounded work: O(1), no loop.
+/// bits halved and subtracted from a constant, chosen by a search over the mantissa range to
+/// be within 3.5 % of 1/√x for every normal x), four times (relative error 3.5e-2 → 1.8e-3
+/// → 4.8e-6 → 3.4e-11 → below rounding): within [`RSQRT_ITER_REL_ERR`] of 1/√x for every
+/// normal x > 0, and x · rsqrt_iter(x) within it of √x. Only × and − and bit operations (no
+/// division: the library's sqrt is an opaque instruction per value and would keep the pair
+/// loop from vectorising), the same bits on every IEEE-754 target. x = 0 or subnormal gives
+/// a finite result ≥ 2⁵¹⁰ (so x · rsqrt_iter(x) ≤ 2⁻⁵¹⁰, below [`MIN_DIRECTION`], which is
+/// all the caller asks of it there); +∞ gives ±∞ or NaN, NaN gives NaN (the caller's
+/// distance x · rsqrt_iter(x) is then not finite). Bounded work: O(1), no loop.
 #[inline(always)]
 pub fn rsqrt_iter(x: f64) -> f64 {
-    const K: u64 = 0x5fe8_0000_0000_0000;
+    const K: u64 = 0x5fe6_ec84_0000_0000;
     let h = 0.5 * x;
     let mut y = f64::from_bits(K.wrapping_sub(x.to_bits() >> 1));
     y *= 1.5 - h * y * y;

@@ -726,8 +726,20 @@ fn folded_pair_term_equals_the_step_by_step_form() {
         let b = pair_term_reference(p_c, p_s, p_o, &p);
         assert!(finite6(&a));
         assert_eq!(a == Vector6::zeros(), b == Vector6::zeros(), "case {case}");
+        // The two forms round differently (the cycle's p̂ − p_o, ln and 1/√ are its own), so
+        // they agree to the problem's condition: p̂ − p_o is a difference of points of size
+        // L ≈ ‖p_c‖ + ‖p̄_cs‖, with an error of ≈ ε L in any rounded evaluation, i.e.
+        // ε L / ‖p̂ − p_o‖ relative in the direction and, the gain being ∝ (d_a − r̂)³ at the
+        // edge, 3 ε L / (d_a − r̂) relative in the gain; and the step-by-step form's
+        // ‖p̂ − p_s‖², 2 ε L / ‖p̂ − p_s‖ relative (the folded form has 1 − q without
+        // cancellation); on top of 1e-12 for the folding.
+        let (ph, _) = p_hat(p_c, p_s, p_o);
+        let dist = (ph - p_o).norm();
+        let edge = p.d_a - (dist - p.d_o).max(p.barrier_floor);
+        let cond = (p_c.norm() + (p_s - p_c).norm() + 1e-3)
+            * (1.0 / dist + 3.0 / edge + 2.0 / (ph - p_s).norm());
         assert!(
-            (a - b).norm() <= 1e-12 * b.norm(),
+            a == b || (a - b).norm() <= (1e-12 + 64.0 * f64::EPSILON * cond) * b.norm(),
             "case {case}: {a:?} vs {b:?}"
         );
         if b != Vector6::zeros() {
@@ -983,4 +995,243 @@ fn reach_slack_is_a_valid_and_tight_bound() {
         }
     }
     assert!(tighter > 5000, "{tighter}");
+}
+
+/// Relative error of `a` against `b` (0 when both are equal, ∞ when only one is 0).
+fn rel_err(a: f64, b: f64) -> f64 {
+    if a == b {
+        0.0
+    } else {
+        ((a - b) / b).abs()
+    }
+}
+
+#[test]
+fn ln_1m_matches_log1p_over_the_barriers_whole_range() {
+    let mut rng = Rng(0xBA55_0010);
+    let mut worst: f64 = 0.0;
+    let mut worst_at = 0.0;
+    let mut check = |x: f64, worst: &mut f64| {
+        let x2 = x * x;
+        let got = ln_1m(x2);
+        let want = libm::log1p(-x2);
+        let e = rel_err(got, want);
+        assert!(
+            got.is_finite() && e <= LN_1M_REL_ERR,
+            "x² = {x2:e}: {got:e} vs {want:e}"
+        );
+        if e > *worst {
+            *worst = e;
+            worst_at = x2;
+        }
+    };
+    // x = (d_a − r̂)/d_a ∈ (0, 1): uniform in x, dense towards x → 1 (r̂ at the floor, down to
+    // a floor of 1e-16·d_a) and towards x → 0 (r̂ at d_a, x² down to 1e-300).
+    for _ in 0..1_000_000 {
+        check(rng.f(), &mut worst);
+        check(1.0 - libm::pow(10.0, -rng.range(0.0, 15.9)), &mut worst);
+        check(libm::pow(10.0, -rng.range(0.0, 150.0)), &mut worst);
+    }
+    // The boundaries of the range reduction, u = 1 − x² at √½·2ᵏ, and their neighbours.
+    for k in 0..50 {
+        let u = core::f64::consts::FRAC_1_SQRT_2 * libm::ldexp(1.0, -k);
+        for d in -4i64..=4 {
+            let u = f64::from_bits((u.to_bits() as i64 + d) as u64);
+            check(libm::sqrt(1.0 - u), &mut worst);
+        }
+    }
+    std::eprintln!("ln_1m: largest relative error {worst:e} (at x² = {worst_at:e})");
+    assert_eq!(ln_1m(0.0), 0.0);
+    assert_eq!(ln_1m(1e-300), -1e-300);
+    assert_eq!(ln_1m(1.0), f64::NEG_INFINITY);
+}
+
+#[test]
+fn rsqrt_iter_matches_the_library_sqrt() {
+    let mut rng = Rng(0xBA55_0011);
+    let (mut worst_r, mut worst_d): (f64, f64) = (0.0, 0.0);
+    for i in 0..1_000_000 {
+        let x = if i % 2 == 0 {
+            libm::pow(10.0, rng.range(-300.0, 300.0))
+        } else {
+            // The squared distances the barrier sees: (d_a + d_o)² and below.
+            libm::pow(10.0, rng.range(-24.0, -3.0))
+        };
+        let s = libm::sqrt(x);
+        let y = rsqrt_iter(x);
+        let (er, ed) = (rel_err(y, 1.0 / s), rel_err(x * y, s));
+        assert!(
+            er <= RSQRT_ITER_REL_ERR && ed <= RSQRT_ITER_REL_ERR,
+            "x = {x:e}: {y:e}"
+        );
+        worst_r = worst_r.max(er);
+        worst_d = worst_d.max(ed);
+    }
+    std::eprintln!("rsqrt_iter: largest relative error {worst_r:e}, of x·rsqrt(x) {worst_d:e}");
+    // Zero and subnormal squared distances: a finite distance far below MIN_DIRECTION (the
+    // fallback direction takes over).
+    for x in [0.0, f64::from_bits(1), 1e-310, f64::MIN_POSITIVE / 2.0] {
+        let d = x * rsqrt_iter(x);
+        assert!((0.0..MIN_DIRECTION).contains(&d), "{x:e}: {d:e}");
+    }
+    // +∞ and NaN: never a finite distance (the pair does not contribute).
+    assert!(!(f64::INFINITY * rsqrt_iter(f64::INFINITY)).is_finite());
+    assert!(rsqrt_iter(f64::NAN).is_nan());
+}
+
+/// A pivot, obstacle pair for the vectorised-pass test: mostly near the ray, some exactly on
+/// it (fallback), at the camera, at the pivot, beyond either end, and non-finite ones.
+fn odd_pair(rng: &mut Rng, p_c: Vec3) -> (Vec3, Vec3) {
+    let p_s = p_c + rng.unit() * rng.range(0.0, 0.7);
+    let lam = rng.range(-0.1, 1.1);
+    let on = p_c + (p_s - p_c) * lam;
+    match rng.next_u64() % 16 {
+        0 => (p_s, on),
+        1 => (p_s, p_c),
+        2 => (p_s, p_s),
+        3 => (p_c, on),
+        4 => (p_c + Vec3::new(1e-10, 0.0, 0.0), on),
+        5 => (p_s, Vec3::new(f64::NAN, on.y, on.z)),
+        6 => (Vec3::new(p_s.x, f64::INFINITY, p_s.z), on),
+        7 => (p_s, on * 1e200),
+        8 => (p_s, on + rng.unit() * 1e-13),
+        _ => (p_s, on + rng.unit() * rng.range(0.0, 0.015)),
+    }
+}
+
+#[test]
+fn vectorised_pass_equals_the_scalar_reference_bit_for_bit() {
+    big_stack(|| {
+        let mut rng = Rng(0xBA55_0012);
+        let mut ev = Box::new(eval::EvalPairs::new());
+        let mut omega = Box::new([Vec3::zeros(); STEM_CAP]);
+        let mut reference = vec![Vec3::zeros(); STEM_CAP];
+        let (mut fallbacks, mut contributing) = (0, 0);
+        for case in 0..300 {
+            let p_c = rng.vec(0.5);
+            let n_s = 1 + (rng.next_u64() % 40) as usize;
+            let n_p = (rng.next_u64() % 600) as usize;
+            let mut stem = Vec::new();
+            let mut obs = Vec::new();
+            let mut pairs = Vec::new();
+            for k in 0..n_p {
+                let j = (rng.next_u64() % n_s as u64) as usize;
+                let (p_s, p_o) = odd_pair(&mut rng, p_c);
+                if stem.len() <= j {
+                    stem.resize(j + 1, p_s);
+                }
+                // Every pair of pivot j uses the pivot's one position.
+                let p_s = stem[j];
+                let p_o = if k % 7 == 0 {
+                    p_c + (p_s - p_c) * 0.5
+                } else {
+                    p_o
+                };
+                obs.push(p_o);
+                pairs.push(Pair {
+                    slack: k as f64,
+                    j: j as u32,
+                    k: k as u32,
+                });
+            }
+            ev.pack(&pairs, &stem, &obs);
+            let n = (rng.next_u64() % (n_p as u64 + 1)) as usize;
+            for w in omega.iter_mut() {
+                *w = Vec3::zeros();
+            }
+            ev.omega_sums(n, p_c, &PAPER, &mut omega);
+            for w in reference.iter_mut() {
+                *w = Vec3::zeros();
+            }
+            for pair in pairs.iter().take(n) {
+                let (p_s, p_o) = (stem[pair.j as usize], obs[pair.k as usize]);
+                let l = eval::lane(
+                    [p_o.x - p_s.x, p_o.y - p_s.y, p_o.z - p_s.z],
+                    [p_s.x, p_s.y, p_s.z],
+                    &eval::Consts::new(p_c, &PAPER),
+                );
+                fallbacks += l.fallback as usize;
+                if let Some(w) = eval::pair_omega(p_c, p_s, p_o, &PAPER) {
+                    assert!(w.iter().all(|x| x.is_finite()), "case {case}: {w:?}");
+                    reference[pair.j as usize] += w;
+                    contributing += 1;
+                }
+            }
+            for (j, (a, b)) in omega.iter().zip(reference.iter()).enumerate() {
+                let bits = |v: &Vec3| [v.x.to_bits(), v.y.to_bits(), v.z.to_bits()];
+                assert_eq!(bits(a), bits(b), "case {case} pivot {j}: {a:?} vs {b:?}");
+            }
+        }
+        std::eprintln!(
+            "{contributing} contributing pairs, {fallbacks} with the fallback direction"
+        );
+        assert!(fallbacks > 100, "{fallbacks}");
+        assert!(contributing > 3_000, "{contributing}");
+    });
+}
+
+/// [`PairIndex::v_cu`] step by step: the prefix by a linear scan of the kept pairs, each term
+/// by the scalar [`eval::pair_omega`], ω_s_j in slack order, then eq. (12) over the pivots.
+fn v_cu_scalar(
+    ix: &PairIndex,
+    p_c: Vec3,
+    stem: &[Vec3],
+    obstacles: &[Vec3],
+    p: &UnveilParams,
+) -> Vector6<f64> {
+    let limit = (p_c - ix.p_c_capture()).norm() + SLACK_EPS;
+    let mut omega = vec![Vec3::zeros(); stem.len()];
+    for (slack, j, k) in ix.pairs() {
+        if slack > limit {
+            break;
+        }
+        if let Some(w) = eval::pair_omega(p_c, stem[j], obstacles[k], p) {
+            omega[j] += w;
+        }
+    }
+    let mut sum = Vector6::zeros();
+    for (&p_s, w) in stem.iter().zip(&omega) {
+        if *w != Vec3::zeros() {
+            let v = (p_s - p_c).cross(w);
+            sum += Vector6::new(v.x, v.y, v.z, w.x, w.y, w.z);
+        }
+    }
+    finish(sum * p.k_c).0
+}
+
+#[test]
+fn v_cu_equals_its_scalar_reference_bit_for_bit() {
+    big_stack(|| {
+        let mut rng = Rng(0xBA55_0013);
+        let mut ix = Box::new(PairIndex::new());
+        let mut copy = Box::new(PairIndex::new());
+        let p = PAPER;
+        let mut nonzero = 0;
+        for case in 0..400 {
+            let n_s = (rng.next_u64() % 40) as usize;
+            let n_o = (rng.next_u64() % 800) as usize;
+            let s = scene(&mut rng, n_s, n_o, 0.03);
+            ix.build(s.p_c, &s.stem, &s.obs, &p, 0.02);
+            copy.copy_from(&ix);
+            for m in 0..4 {
+                let p_c = s.p_c + rng.unit() * (0.025 * m as f64 / 3.0);
+                let e = ix.v_cu(p_c);
+                let r = v_cu_scalar(&ix, p_c, &s.stem, &s.obs, &p);
+                let bits = |v: &Vector6<f64>| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(
+                    bits(&e.v_cu),
+                    bits(&r),
+                    "case {case}: {:?} vs {r:?}",
+                    e.v_cu
+                );
+                assert_eq!(
+                    copy.v_cu(p_c),
+                    e,
+                    "case {case}: the copy evaluates differently"
+                );
+                nonzero += (r != Vector6::zeros()) as usize;
+            }
+        }
+        assert!(nonzero > 500, "{nonzero}");
+    });
 }
