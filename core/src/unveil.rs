@@ -10,8 +10,9 @@
 //! - [`PairIndex`] is what the controller uses. Built once per frame at ingest, it keeps the
 //!   pairs that can contribute while the camera stays within `margin` of its capture position,
 //!   sorted by slack, so that each cycle sums only the pairs that can be non-zero. Its result is
-//!   the brute-force sum (up to summation order) while ‖p_c − p_c(capture)‖ ≤ margin; outside,
-//!   it says so ([`UnveilStatus`]).
+//!   the brute-force sum (up to summation order and rounding) while ‖p_c − p_c(capture)‖ ≤
+//!   margin; outside, it says so ([`UnveilStatus`]). Its per-cycle sum is `unveil/eval.rs`: a
+//!   branch-free, vectorised pass over the kept pairs, the same bits on every IEEE-754 target.
 //! - [`UnveilFilter`] is the first-order low-pass of V_cu the paper suggests.
 //!
 //! Why culling is exact: a pair contributes only if t ∈ (0, ‖p̄_cs‖) (eq. 10) and r̂ < d_a,
@@ -53,9 +54,10 @@ pub const MIN_DIRECTION: f64 = 1e-12;
 /// whose terms are zero changes nothing.
 pub const SLACK_EPS: f64 = 1e-9;
 
-/// Capacity of the pair list of [`PairIndex`]: the per-cycle bound of `step` (one ω_j,k, one
-/// sqrt and a log1p, ≈ 300 instructions with the loop, per evaluated pair: 8,192 terms ≈ 2.5M
-/// instructions, ≈ 0.3 ms on this machine). With the tight slack of [`reach_slack`] the
+/// Capacity of the pair list of [`PairIndex`]: the per-cycle bound of `step` (one ω_j,k of the
+/// vectorised pass of `unveil/eval.rs` and its addition into ω_s_j, ≈ 115 instructions per
+/// evaluated pair with the loops: 8,192 terms ≈ 0.95M instructions, the adversarial case of
+/// `precut bench`). With the tight slack of [`reach_slack`] the
 /// simulated scenes keep ≈ 2,000 pairs per frame (the lab mock-up capture: 1,956 of 46,346
 /// within the plain distance bound); only `windy-canopy`'s densest frames exceed 8,192, and
 /// its run is non-exact in 189 cycles (17 at 32,768, the first cycles before any frame) and
@@ -514,7 +516,7 @@ impl BuildStatus {
 /// What a per-cycle evaluation of V_cu is worth.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum UnveilStatus {
-    /// Equal to the brute-force sum (up to summation order).
+    /// Equal to the brute-force sum (up to summation order and rounding).
     Exact,
     /// ‖p_c − p_c(capture)‖ > margin: pairs outside the list may contribute. The value is the
     /// sum over the kept pairs — not exact; rebuild or treat as degraded.
@@ -595,7 +597,7 @@ pub struct UnveilEval {
 /// ≤ margin, sorted by slack. Each cycle then sums only the prefix with slack
 /// ≤ ‖p_c(t) − p_c(capture)‖.
 ///
-/// Memory ≈ 2.1 MB, all inline and owned by the caller: box it once on a host (or put it in a
+/// Memory ≈ 2.7 MB, all inline and owned by the caller: box it once on a host (or put it in a
 /// `static`); never build one on a small stack.
 pub struct PairIndex {
     status: BuildStatus,

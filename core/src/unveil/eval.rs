@@ -39,12 +39,27 @@ pub const LN_1M_REL_ERR: f64 = 1e-15;
 /// largest seen are 4.0e-16 and 4.4e-16).
 pub const RSQRT_ITER_REL_ERR: f64 = 1e-15;
 
+/// Coefficients of G(z) ≈ (2 atanh(√z)/√z − 2)/z = 2/3 + 2z/5 + 2z²/7 + … on
+/// z ∈ [0, 0.0295] (|s| ≤ 3 − 2√2, with room for rounding): the degree-6 polynomial that
+/// interpolates it at the 7 Chebyshev nodes of the interval, computed with 50 digits and
+/// rounded to f64. Then 2 + z G(z) is within 4.8e-18 of 2 atanh(√z)/√z relative (checked
+/// at 50 digits on 2,001 points of the interval; the Taylor series needs 9 terms for that).
+const ATANH_G: [f64; 7] = [
+    0.666666666666667,
+    0.3999999999989819,
+    0.28571428626570206,
+    0.2222221103781659,
+    0.18182896183483085,
+    0.15331487235865734,
+    0.14619343453512615,
+];
+
 /// ln(1 − x²) for `x2` = x² ∈ [0, 1], what eq. (9)'s gain needs per pair: x = (d_a − r̂)/d_a
 /// with r̂ clamped to [floor, d_a), so x² ∈ [0, (1 − floor/d_a)²] ⊂ [0, 1).
 ///
-/// With u = 1 − x² (rounded) = 2^e m, m ∈ [√½, √2) (e read from the bits of u√2): ln u = e ln 2 + ln m and
-/// ln m = 2 atanh(s), s = (m − 1)/(m + 1), |s| ≤ 3 − 2√2 < 0.1716, by its Taylor series
-/// 2 (s + s³/3 + … + s¹⁹/19) (remainder < 2 s²¹/(21 (1 − s²)) < 2.4e-17 relative). The
+/// With u = 1 − x² (rounded) = 2^e m, m ∈ [√½, √2) (e read from the bits of u√2):
+/// ln u = e ln 2 + ln m and ln m = 2 atanh(s), s = (m − 1)/(m + 1), |s| ≤ 3 − 2√2 < 0.1716,
+/// as s (2 + z G(z)), z = s², G the polynomial [`ATANH_G`] (≤ 4.8e-18 relative). The
 /// numerator m − 1 is taken as (2⁻ᵉ − 1) − x² 2⁻ᵉ (2⁻ᵉ a power of two, so both terms are exact
 /// and the difference is rounded once): the unrounded (1 − x²) 2⁻ᵉ − 1, which is exactly −x²
 /// when e = 0. That is where u's own rounding would matter (x² small, ln(1 − x²) ≈ −x²): so the
@@ -74,15 +89,9 @@ pub fn ln_1m(x2: f64) -> f64 {
     let sc = f64::from_bits(INV.wrapping_sub(bits & EXP));
     let s = ((sc - 1.0) - x2 * sc) / (u * sc + 1.0);
     let z = s * s;
-    // 2 atanh(s) = s · p(z), Horner in z = s².
-    let p = 2.0
-        + z * (2.0 / 3.0
-            + z * (2.0 / 5.0
-                + z * (2.0 / 7.0
-                    + z * (2.0 / 9.0
-                        + z * (2.0 / 11.0
-                            + z * (2.0 / 13.0
-                                + z * (2.0 / 15.0 + z * (2.0 / 17.0 + z * (2.0 / 19.0)))))))));
+    // 2 atanh(s) = s · p(z), p(z) = 2 + z G(z) (see ATANH_G), Horner in z = s².
+    let [g0, g1, g2, g3, g4, g5, g6] = ATANH_G;
+    let p = 2.0 + z * (g0 + z * (g1 + z * (g2 + z * (g3 + z * (g4 + z * (g5 + z * g6))))));
     let v = e * core::f64::consts::LN_2 + s * p;
     if u > 0.0 {
         v
@@ -195,9 +204,10 @@ pub(super) fn lane(b: [f64; 3], s: [f64; 3], c: &Consts) -> Lane {
     let r = if r_hat > c.floor { r_hat } else { c.floor };
     let x = (c.d_a - r) / c.d_a;
     let den = r * (c.two_d_a - r);
-    let num = -2.0 * (c.d_a - r) * ln_1m(x * x);
-    // Eqs. (9)–(10): ω = (p̄_cs × b) s / (‖p̂ − p_o‖ ‖p̄_cs‖² (1 − q)).
-    let g = num / (den * (l2 * -qm1));
+    // −s r̂ (2 d_a − r̂) = 2 (d_a − r̂) ln(1 − x²) < 0.
+    let num = 2.0 * (c.d_a - r) * ln_1m(x * x);
+    // Eqs. (9)–(10): ω = (p̄_cs × b) s / (‖p̂ − p_o‖ ‖p̄_cs‖² (1 − q)), with 1 − q = −(q − 1).
+    let g = num / (den * (l2 * qm1));
     let f = g * inv_dist;
     Lane {
         w: [
@@ -389,13 +399,27 @@ impl EvalPairs {
         // Pass 3, eq. (11): ω_s_j = Σ_k ω_j,k in slack order (a pair that does not contribute
         // adds +0, which changes no sum: a sum from +0 is never −0).
         let j = &self.j[..n];
-        for i in 0..n {
-            // j < STEM_CAP (checked at pack); the mask only shows it to the compiler.
-            if let Some(acc) = omega.get_mut(j[i] as usize & (STEM_CAP - 1)) {
-                acc.x += wx[i];
-                acc.y += wy[i];
-                acc.z += wz[i];
+        let mut add = |i: usize| {
+            if let (Some(&j), Some(&x), Some(&y), Some(&z)) =
+                (j.get(i), wx.get(i), wy.get(i), wz.get(i))
+            {
+                // j < STEM_CAP (checked at pack); the mask only shows it to the compiler.
+                if let Some(acc) = omega.get_mut(j as usize & (STEM_CAP - 1)) {
+                    acc.x += x;
+                    acc.y += y;
+                    acc.z += z;
+                }
             }
+        };
+        // Two pairs per iteration (less loop overhead), still one after the other.
+        let mut i = 0;
+        while i + 1 < n {
+            add(i);
+            add(i + 1);
+            i += 2;
+        }
+        if i < n {
+            add(i);
         }
     }
 }
