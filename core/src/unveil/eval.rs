@@ -2,14 +2,17 @@
 //! is within the camera's displacement, laid out so that the compiler vectorises it.
 //!
 //! [`EvalPairs`] holds the kept pairs as a structure of arrays in slack order: each pair's
-//! obstacle p_o and pivot p_s copied (so a pair needs no lookup), its slack and its pivot
-//! index. [`EvalPairs::omega_sums`] then runs, over the prefix of pairs the cycle evaluates:
+//! pivot p_s and obstacle offset b = p_o − p_s copied (so a pair needs no lookup), its slack
+//! and its pivot index. [`EvalPairs::omega_sums`] then runs, over the prefix of pairs the
+//! cycle evaluates:
 //!
 //! 1. one branch-free pass computing each pair's ω_j,k ([`lane`]) into per-pair scratch: the
-//!    decisions of eqs. (9)–(10) (t in the open interval, r̂ < d_a, ‖p̂ − p_s‖ > 0) are masks
-//!    that select the value or +0, never branches, and the barrier's ln and the distance are
-//!    [`ln_1m`] and [`rsqrt_iter`], built from +, −, ×, ÷ and bit operations only, so that the
-//!    pass is one straight-line loop body (2 pairs per SSE2 instruction on x86_64);
+//!    decisions of eqs. (9)–(10) (t in the open interval, r̂ < d_a) are masks that select the
+//!    value or +0, never branches, and the barrier's ln and the distance are [`ln_1m`] and
+//!    [`rsqrt_iter`], built from ×, ÷, +, − and bit operations only, so that the pass is one
+//!    straight-line loop body without calls, which the compiler vectorises (two pairs per
+//!    instruction with x86_64's baseline SSE2; no target feature is enabled; `precut bench`
+//!    counts the instructions);
 //! 2. only when some pair of the prefix has p̂ = p_o (‖p̂ − p_o‖ < [`MIN_DIRECTION`], where the
 //!    push direction is undefined): a scalar pass recomputing those pairs with the fallback
 //!    direction ([`fallback_normal`]);
@@ -43,7 +46,7 @@ pub const RSQRT_ITER_REL_ERR: f64 = 1e-15;
 /// z ∈ [0, 0.0295] (|s| ≤ 3 − 2√2, with room for rounding): the degree-6 polynomial that
 /// interpolates it at the 7 Chebyshev nodes of the interval, computed with 50 digits and
 /// rounded to f64. Then 2 + z G(z) is within 4.8e-18 of 2 atanh(√z)/√z relative (checked
-/// at 50 digits on 2,001 points of the interval; the Taylor series needs 9 terms for that).
+/// at 50 digits on 2,001 points of the interval; G's Taylor series needs 9 terms, to 2z⁸/19).
 const ATANH_G: [f64; 7] = [
     0.666666666666667,
     0.3999999999989819,
@@ -106,10 +109,10 @@ pub fn ln_1m(x2: f64) -> f64 {
 /// → 4.8e-6 → 3.4e-11 → below rounding): within [`RSQRT_ITER_REL_ERR`] of 1/√x for every
 /// normal x > 0, and x · rsqrt_iter(x) within it of √x. Only × and − and bit operations (no
 /// division: the library's sqrt is an opaque instruction per value and would keep the pair
-/// loop from vectorising), the same bits on every IEEE-754 target. x = 0 or subnormal gives
-/// a finite result ≥ 2⁵¹⁰ (so x · rsqrt_iter(x) ≤ 2⁻⁵¹⁰, below [`MIN_DIRECTION`], which is
-/// all the caller asks of it there); +∞ gives ±∞ or NaN, NaN gives NaN (the caller's
-/// distance x · rsqrt_iter(x) is then not finite). Bounded work: O(1), no loop.
+/// loop from vectorising), the same bits on every IEEE-754 target. For x = 0 or subnormal the
+/// result is finite and x · rsqrt_iter(x) ≤ 2⁻⁵⁰⁰, below [`MIN_DIRECTION`], which is all the
+/// caller asks of it there (tested); +∞ gives ±∞ or NaN, NaN gives NaN (the caller's distance
+/// x · rsqrt_iter(x) is then not finite). Bounded work: O(1), no loop.
 #[inline(always)]
 pub fn rsqrt_iter(x: f64) -> f64 {
     const K: u64 = 0x5fe6_ec84_0000_0000;
@@ -154,7 +157,7 @@ pub(super) struct Lane {
     pub fallback: bool,
     /// p̄_cs = p_s − p_c [m].
     pub p_cs: [f64; 3],
-    /// s / (‖p̄_cs‖² (1 − q)), s the barrier gain of eq. (9) [1/m⁴].
+    /// s / (‖p̄_cs‖² (1 − q)), s the barrier gain of eq. (9).
     pub gain: f64,
 }
 
@@ -254,7 +257,7 @@ pub(super) fn pair_omega(p_c: Vec3, p_s: Vec3, p_o: Vec3, p: &UnveilParams) -> O
         return Some(Vec3::new(x, y, z));
     }
     let w = Vec3::new(l.w[0], l.w[1], l.w[2]);
-    // A contributing pair's ω is non-zero but for underflow; `keep` pairs give their value.
+    // A contributing pair's ω is zero only when p̄_cs × b is (or underflows): as no term.
     if w == Vec3::zeros() {
         None
     } else {
@@ -307,7 +310,8 @@ impl EvalPairs {
         }
     }
 
-    /// Packs the kept pairs (in their order) with copies of their pivot and obstacle. A pair
+    /// Packs the kept pairs (in their order) with copies of their pivot p_s and of the
+    /// obstacle's offset b = p_o − p_s. A pair
     /// whose index lies outside `stem` or `obs` (never, from a build) is left out, as the
     /// evaluation always skipped it. Bounded work: O(pairs) copies, ≤ [`PAIR_CAP`].
     pub fn pack(&mut self, pairs: &[Pair], stem: &[Vec3], obs: &[Vec3]) {
