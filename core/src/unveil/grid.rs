@@ -30,7 +30,7 @@ const BAND_CELLS: usize = (GRID_CELLS - 1) / BANDS;
 
 /// Obstacles per cell the grid is sized for (over its directions' box): 2 keeps the cells
 /// small next to a thin tube without making the walk over empty cells the larger cost.
-pub const GRID_FILL: usize = 1;
+pub const GRID_FILL: usize = 2;
 
 const _: () = assert!(BANDS * BAND_CELLS < GRID_CELLS && FRAME_CAP <= u32::MAX as usize);
 
@@ -72,9 +72,14 @@ pub enum Rings {
 /// View coordinates of `p`: its depth z along e₀ and, when z > 0, its direction (u, v).
 #[inline]
 fn view(g: &Grid, p: Vec3) -> (f64, f64, f64) {
-    let o = p - g.p_c;
-    let z = o.dot(&g.e0);
-    (z, o.dot(&g.e1) / z, o.dot(&g.e2) / z)
+    let (x, y, w) = (p.x - g.p_c.x, p.y - g.p_c.y, p.z - g.p_c.z);
+    let z = x * g.e0.x + y * g.e0.y + w * g.e0.z;
+    let inv = 1.0 / z;
+    (
+        z,
+        (x * g.e1.x + y * g.e1.y + w * g.e1.z) * inv,
+        (x * g.e2.x + y * g.e2.y + w * g.e2.z) * inv,
+    )
 }
 
 impl Grid {
@@ -163,7 +168,9 @@ impl Grid {
         );
         for p in obs.iter().take(n) {
             let (z, u, v) = view(self, *p);
-            if z > 0.0 && z.is_finite() && u.is_finite() && v.is_finite() {
+            // z > 0 and every coordinate finite (a sum that overflows sends the point to the
+            // near cell, which every walk visits).
+            if z > 0.0 && (z + u + v).is_finite() {
                 z_max = z_max.max(z);
                 lo = (lo.0.min(u), lo.1.min(v));
                 hi = (hi.0.max(u), hi.1.max(v));
