@@ -751,7 +751,7 @@ impl PairIndex {
     /// - n_O' > [`GROUP_SCAN`]: the view grid, O(n_O' + cells) (cells ≤ [`grid::GRID_CELLS`]),
     ///   then ≤ ⌈n_S'/G⌉ group walks and ≤ 2 walks per pivot, each O(cells within its tube's
     ///   direction tolerance + their obstacles) ≤ O(cells + n_O');
-    /// - each of the C offered pairs O(1), and ≤ C/[`PAIR_CAP`] + 1 cuts of the buffer, each
+    /// - each of the C offered pairs O(1), and ≤ C/([`PAIR_BUF`] − [`PAIR_CAP`]) + 1 cuts of the buffer, each
     ///   O([`PAIR_BUF`] + [`SORT_BUCKETS`]) plus the sort of one bucket (≤ O(PAIR_BUF log
     ///   PAIR_BUF) when every slack ties); C ≤ n_S' · n_O'.
     ///
@@ -759,7 +759,7 @@ impl PairIndex {
     /// PAIR_BUF) — a frame whose every obstacle lies at one slack from every ray offers every
     /// pair — while the work of a frame grows with the pairs near its rays: the tubes shrink to
     /// the buffer's threshold as it falls, so a frame crowded along every ray offers
-    /// ≈ 10⁵ pairs (the bench's adversarial frame, docs/wcet.md) and a lab frame ≈ 3 · 10⁴.
+    /// a small fraction of its pairs (the bench's adversarial frame, docs/wcet.md).
     pub fn build(
         &mut self,
         p_c0: Vec3,

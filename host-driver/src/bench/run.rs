@@ -40,18 +40,20 @@ pub const TIME_BUDGET_S: f64 = 60.0;
 /// Depth painted below the caller for the stack measurement [bytes].
 pub const PAINT_DEPTH: usize = 4 << 20;
 
-/// Instruction-count limits of one call (callgrind, `Ir`) for the full and adversarial cases:
-/// `precut bench` fails (exit 1) when a count exceeds its limit. Each is 1.5× the count measured
-/// when the limit was set (2026-12-14, after the tight pair slack, the per-pivot rays,
-/// PAIR_CAP = 8,192 and the build's threshold test before the tight bound; release build, paper
-/// configuration; measured: full step 444,850, full ingest 12,875,582, adversarial step
-/// 2,495,136, adversarial ingest 5,975,209,612), so a regression of more than half fails while
-/// compiler noise does not. Lower them when the core gets faster.
-pub const INSTRUCTION_LIMITS: [(Case, Call, u64); 4] = [
-    (Case::Full, Call::Step, 667_000),
-    (Case::Full, Call::Ingest, 19_310_000),
-    (Case::Adversarial, Call::Step, 3_743_000),
-    (Case::Adversarial, Call::Ingest, 8_960_000_000),
+/// Instruction-count limits of one call (callgrind, `Ir`) for the mock-up, full and adversarial
+/// cases: `precut bench` fails (exit 1) when a count exceeds its limit. Each is 1.25× the count
+/// of docs/bench/bench.json (release build, paper configuration: mock-up step 238,485 and
+/// ingest 6,600,784, full step 238,485 and ingest 7,481,938, adversarial step 1,014,092 and
+/// ingest 62,485,835), so a regression of a quarter fails — among them a pair loop the
+/// compiler no longer vectorises — while compiler noise does not. Lower them when the core gets
+/// faster.
+pub const INSTRUCTION_LIMITS: [(Case, Call, u64); 6] = [
+    (Case::Mockup, Call::Step, 298_200),
+    (Case::Mockup, Call::Ingest, 8_251_000),
+    (Case::Full, Call::Step, 298_200),
+    (Case::Full, Call::Ingest, 9_353_000),
+    (Case::Adversarial, Call::Step, 1_268_000),
+    (Case::Adversarial, Call::Ingest, 78_108_000),
 ];
 
 /// The limit for (case, call), if one is set.
