@@ -402,24 +402,14 @@ fn buffer_cuts_keep_exactly_the_smallest_pairs_in_total_order() {
                 .flat_map(|o| core::iter::repeat_n(*o, dup))
                 .collect();
             ix.build(p_c, &stem, &obs, &p, margin);
-            let mut all: Vec<(f64, usize, usize)> = Vec::new();
-            for (j, &p_s) in stem.iter().enumerate() {
-                for (k, &p_o) in obs.iter().enumerate() {
-                    let sl = reach_slack(p_o, p_c, p_s, p.d_a + p.d_o);
-                    if sl <= margin + SLACK_EPS {
-                        all.push((sl, j, k));
-                    }
-                }
-            }
-            all.sort_by(|a, b| a.0.total_cmp(&b.0).then((a.1, a.2).cmp(&(b.1, b.2))));
+            let (all, n) = brute_kept(p_c, &stem, &obs, &p, margin);
             // Exact until the buffer's first cut; beyond PAIR_CAP after it.
-            if all.len() <= PAIR_BUF {
-                assert_eq!(ix.candidates(), all.len() as u64, "{n_s}x{n_o}x{dup}");
+            if n <= PAIR_BUF {
+                assert_eq!(ix.candidates(), n as u64, "{n_s}x{n_o}x{dup}");
             } else {
                 assert!(ix.candidates() > PAIR_CAP as u64, "{n_s}x{n_o}x{dup}");
             }
-            counts.push(all.len());
-            all.truncate(PAIR_CAP);
+            counts.push(n);
             let kept: Vec<(f64, usize, usize)> = ix.pairs().collect();
             assert_eq!(
                 kept,
