@@ -932,7 +932,9 @@ impl PairIndex {
         // The grid over the survivors; then each pivot group's tube (or each pivot's, when
         // the group is wider than the tube), then each pivot's exact test.
         let keep_limit = self.margin + SLACK_EPS;
+        let survivors = self.obs.get(..n_kept).unwrap_or(&[]);
         let obs = &self.obs;
+        let amax0 = p_c0.amax();
         // The grid is built only when a walk needs it: few survivors are scanned instead.
         let use_grid = n_kept > scan_max;
         let axis0 = (c0 - p_c0).normalize();
@@ -997,11 +999,10 @@ impl PairIndex {
                 // One tube for the group (a pivot's segment point at λ is within λρ ≤ ρ of
                 // the central segment's), culled exactly to it: while nothing is cut, the
                 // group's pivots share one walk of the grid.
-                if use_grid && !grid_ready {
-                    grid.build(obs.get(..n_kept).unwrap_or(&[]), p_c0, axis0, items, list2);
-                    grid_ready = true;
+                if use_grid {
+                    ensure_grid(&mut grid_ready, grid, survivors, p_c0, axis0, items, list2);
                 }
-                let seg = Trumpet::new(p_c0, c, rho, reach, sel.limit, tol, p_c0.amax());
+                let seg = Trumpet::new(p_c0, c, rho, reach, sel.limit, tol, amax0);
                 let mut n = 0usize;
                 let mut keep = |k: u32| {
                     if obs.get(k as usize).is_some_and(|&p_o| seg.admits(p_o)) {
@@ -1016,36 +1017,23 @@ impl PairIndex {
                     grid.tube(c, r + rho, Rings::All, &items[..], keep);
                 } else {
                     if block_of_list0 != b {
-                        // The block's own cull of every survivor, once per block.
+                        // The block's own cull of every survivor, once per block (a block
+                        // holds this group, so it has a centre; an infinite radius would
+                        // admit all).
                         let b_to = ((b + 1) * BLOCK * GROUP).min(n_fin);
-                        let b_from = b * BLOCK * GROUP;
-                        if let Some((c1, rho1)) = group_centre(stem_buf, order, b_from, b_to) {
-                            let tr1 = Trumpet::new(
-                                p_c0,
-                                c1,
-                                rho1,
-                                reach,
-                                r - reach - tol,
-                                tol,
-                                p_c0.amax(),
-                            );
-                            n0 = 0;
-                            for (k, &p_o) in obs.iter().enumerate().take(n_kept) {
-                                if tr1.admits(p_o) {
-                                    if let Some(x) = list0.get_mut(n0) {
-                                        *x = k as u32;
-                                    }
-                                    n0 += 1;
+                        let (c1, rho1) = group_centre(stem_buf, order, b * BLOCK * GROUP, b_to)
+                            .unwrap_or((c, f64::INFINITY));
+                        let tr1 = Trumpet::new(p_c0, c1, rho1, reach, sel.limit, tol, amax0);
+                        n0 = 0;
+                        for (k, &p_o) in survivors.iter().enumerate() {
+                            if tr1.admits(p_o) {
+                                if let Some(x) = list0.get_mut(n0) {
+                                    *x = k as u32;
                                 }
+                                n0 += 1;
                             }
-                            block_of_list0 = b;
-                        } else {
-                            for (k, x) in list0.iter_mut().enumerate().take(n_kept) {
-                                *x = k as u32;
-                            }
-                            n0 = n_kept.min(FRAME_CAP);
-                            block_of_list0 = b;
                         }
+                        block_of_list0 = b;
                     }
                     for &k in list0.iter().take(n0) {
                         keep(k);
@@ -1061,7 +1049,7 @@ impl PairIndex {
                     };
                     let ray = CaptureRay::new(p_c0, p_s);
                     // The pivot's own tight cull (a group of one) before its exact tests.
-                    let own = Trumpet::new(p_c0, p_s, 0.0, reach, sel.limit, tol, p_c0.amax());
+                    let own = Trumpet::new(p_c0, p_s, 0.0, reach, sel.limit, tol, amax0);
                     for &k in list2.iter().take(n2) {
                         if let Some(&p_o) = obs.get(k as usize) {
                             if own.admits(p_o) {
@@ -1077,26 +1065,25 @@ impl PairIndex {
                 break;
             }
             // Each pivot's own tube, shrinking as the buffer's threshold falls.
-            if !grid_ready {
-                grid.build(obs.get(..n_kept).unwrap_or(&[]), p_c0, axis0, items, list2);
-                grid_ready = true;
-            }
+            ensure_grid(&mut grid_ready, grid, survivors, p_c0, axis0, items, list2);
             for &j in order.iter().take(to).skip(from) {
                 if let Some(&p_s) = stem_buf.get(j as usize) {
-                    let ray = CaptureRay::new(p_c0, p_s);
-                    grid.tube(p_s, r, Rings::All, &items[..], |k| {
-                        if let Some(&p_o) = obs.get(k as usize) {
-                            sel.offer(ray.slack_below(p_o, reach, sel.limit), j as u32, k);
-                        }
-                        sel.limit + reach + tol
-                    });
+                    sel.walk_pivot(
+                        grid,
+                        items,
+                        obs,
+                        p_c0,
+                        p_s,
+                        j as u32,
+                        reach,
+                        tol,
+                        Rings::All,
+                    );
                 }
             }
         }
         if two_pass {
-            if !grid_ready {
-                grid.build(obs.get(..n_kept).unwrap_or(&[]), p_c0, axis0, items, list2);
-            }
+            ensure_grid(&mut grid_ready, grid, survivors, p_c0, axis0, items, list2);
             for rings in [Rings::First, Rings::Rest] {
                 for i in 0..steps {
                     let Some((_, from, to)) = group_at(i) else {
@@ -1104,14 +1091,9 @@ impl PairIndex {
                     };
                     for &j in order.iter().take(to).skip(from) {
                         if let Some(&p_s) = stem_buf.get(j as usize) {
-                            let ray = CaptureRay::new(p_c0, p_s);
-                            let r = sel.limit + reach + tol;
-                            grid.tube(p_s, r, rings, &items[..], |k| {
-                                if let Some(&p_o) = obs.get(k as usize) {
-                                    sel.offer(ray.slack_below(p_o, reach, sel.limit), j as u32, k);
-                                }
-                                sel.limit + reach + tol
-                            });
+                            sel.walk_pivot(
+                                grid, items, obs, p_c0, p_s, j as u32, reach, tol, rings,
+                            );
                         }
                     }
                 }
@@ -1306,6 +1288,32 @@ struct Selection<'a> {
 }
 
 impl Selection<'_> {
+    /// Offers every pair of pivot `j` (at `p_s`) whose obstacle the walk `rings` of its tube
+    /// through `grid` reaches (`items` the grid's, `obs` the survivors), the tube following
+    /// the buffer's threshold as it falls. Bounded work: one [`Grid::tube`] walk, O(1) per
+    /// obstacle visited.
+    #[allow(clippy::too_many_arguments)]
+    fn walk_pivot(
+        &mut self,
+        grid: &Grid,
+        items: &[u32],
+        obs: &[Vec3],
+        p_c0: Vec3,
+        p_s: Vec3,
+        j: u32,
+        reach: f64,
+        tol: f64,
+        rings: Rings,
+    ) {
+        let ray = CaptureRay::new(p_c0, p_s);
+        grid.tube(p_s, self.limit + reach + tol, rings, items, |k| {
+            if let Some(&p_o) = obs.get(k as usize) {
+                self.offer(ray.slack_below(p_o, reach, self.limit), j, k);
+            }
+            self.limit + reach + tol
+        });
+    }
+
     /// Offers the pair (`slack`, j, k): kept when it is among the [`PAIR_CAP`] smallest so far
     /// in the total order (slack, j, k). Bounded work: O(1) amortised (a cut of the buffer,
     /// O([`PAIR_BUF`] + [`SORT_BUCKETS`]), frees [`PAIR_CAP`] places).
@@ -1341,6 +1349,23 @@ impl Selection<'_> {
             *x = pair;
         }
         self.len += 1;
+    }
+}
+
+/// Builds the view grid over the survivors `obs` the first time a walk needs it (`built`
+/// says whether it is). Bounded work: as [`Grid::build`], once per build.
+fn ensure_grid(
+    built: &mut bool,
+    grid: &mut Grid,
+    obs: &[Vec3],
+    p_c0: Vec3,
+    axis0: Vec3,
+    items: &mut [u32; FRAME_CAP],
+    scratch: &mut [u32; FRAME_CAP],
+) {
+    if !*built {
+        grid.build(obs, p_c0, axis0, items, scratch);
+        *built = true;
     }
 }
 

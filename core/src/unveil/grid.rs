@@ -124,18 +124,18 @@ impl Grid {
         (((x - lo) * self.inv_c) as usize).min(n.saturating_sub(1))
     }
 
-    /// Depth and cell of `p`.
+    /// Depth, band and cell of `p` (the near cell, the last, for a point in no band).
     #[inline]
-    fn cell_of(&self, p: Vec3) -> (f64, usize) {
+    fn cell_of(&self, p: Vec3) -> (f64, usize, usize) {
         let (z, u, v) = view(self, p);
         let b = self.band(z);
         let slot = self.slot.get(b).copied().unwrap_or(BANDS);
         if slot >= BANDS || !(u.is_finite() && v.is_finite()) {
-            return (z, self.cells - 1);
+            return (z, b, self.cells - 1);
         }
         let iu = self.coord(u, self.w_lo.0, self.nu);
         let iv = self.coord(v, self.w_lo.1, self.nv);
-        (z, slot * self.per_band + iu + self.nu * iv)
+        (z, b, slot * self.per_band + iu + self.nu * iv)
     }
 
     /// Buckets `obs` into cells as seen from `p_c` along the axis `e0` (any unit vector gives
@@ -232,10 +232,9 @@ impl Grid {
             *s = 0;
         }
         for (p, c) in obs.iter().zip(scratch.iter_mut()).take(n) {
-            let (z, i) = self.cell_of(*p);
+            let (z, b, i) = self.cell_of(*p);
             *c = i as u32;
             if i + 1 < cells {
-                let b = self.band(z);
                 if let Some(zb) = self.z_band.get_mut(b) {
                     *zb = zb.min(z);
                 }
@@ -277,7 +276,7 @@ impl Grid {
     /// must cover (the caller's tube may shrink while it is walked; `r0` to begin with).
     /// Within a band the cells are walked row by row outwards from the ray's, each row's cells
     /// within the direction tolerance r (1 + |w_s|)/z_b of w_s for the r of the moment, until
-    /// a row lies beyond it on both sides. Returns the cells visited.
+    /// a row lies beyond it on both sides.
     ///
     /// Bounded work: O(cells visited + items visited); in each band the cells within
     /// r₀ (1 + |w_s|)/z_b of w_s (+ one ring), ≤ [`GRID_CELLS`] in all.
@@ -288,9 +287,9 @@ impl Grid {
         rings: Rings,
         items: &[u32],
         mut f: impl FnMut(u32) -> f64,
-    ) -> u64 {
+    ) {
         if self.cells == 0 {
-            return 0;
+            return;
         }
         let mut r = r0;
         let mut visit = |i: usize, r: &mut f64| {
@@ -306,25 +305,23 @@ impl Grid {
         if !(z_s > 0.0 && u_s.is_finite() && v_s.is_finite() && r0 >= 0.0) {
             // Not in front of the camera (or no radius): every obstacle, in the last walk.
             if rings == Rings::First {
-                return 0;
+                return;
             }
             for i in 0..self.cells {
                 visit(i, &mut r);
             }
-            return self.cells as u64;
+            return;
         }
         let grow = (1.0 + libm::sqrt(u_s * u_s + v_s * v_s)) * (1.0 + 1e-12);
         let nv = self.nv as isize;
         let iu0 = self.coord(u_s, self.w_lo.0, self.nu) as isize;
         let iv0 = self.coord(v_s, self.w_lo.1, self.nv) as isize;
-        let mut visited = 0u64;
         for (&slot, &z_b) in self.slot.iter().zip(self.z_band.iter()) {
             if slot >= BANDS || !(z_b > 0.0 && z_b.is_finite()) {
                 continue;
             }
             let base = slot * self.per_band;
             if rings == Rings::First {
-                visited += 1;
                 visit(base + iu0 as usize + self.nu * iv0 as usize, &mut r);
                 continue;
             }
@@ -370,15 +367,13 @@ impl Grid {
                     if rings == Rings::Rest && iv == iv0 && iu as isize == iu0 {
                         continue;
                     }
-                    visited += 1;
                     visit(base + iu + self.nu * iv as usize, &mut r);
                 }
             }
         }
         if rings == Rings::First {
-            return visited;
+            return;
         }
         visit(self.cells - 1, &mut r);
-        visited + 1
     }
 }
